@@ -1,0 +1,59 @@
+"""jaxpix: feedback control from pixels, as one differentiable JAX graph."""
+
+from jaxpix.camera import Camera
+from jaxpix.errors import JaxpixError
+from jaxpix.renderer import (
+    composite,
+    leader_coverage,
+    quad_coverage,
+    render,
+    render_background,
+    render_layers,
+)
+from jaxpix.scene import (
+    HELDOUT_STREETS,
+    LEADER_COLOURS,
+    LEADER_LAYERS,
+    LEADER_PARTS,
+    N_BLOCKS,
+    STREETS,
+    TRAIN_COLOURS,
+    TRAIN_STREETS,
+    Leader,
+    Quads,
+    Street,
+    get_leader,
+    get_street,
+    leader_quads,
+    make_street,
+    stack,
+)
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "Camera",
+    "HELDOUT_STREETS",
+    "JaxpixError",
+    "LEADER_COLOURS",
+    "LEADER_LAYERS",
+    "LEADER_PARTS",
+    "Leader",
+    "N_BLOCKS",
+    "Quads",
+    "STREETS",
+    "Street",
+    "TRAIN_COLOURS",
+    "TRAIN_STREETS",
+    "composite",
+    "get_leader",
+    "get_street",
+    "leader_coverage",
+    "leader_quads",
+    "make_street",
+    "quad_coverage",
+    "render",
+    "render_background",
+    "render_layers",
+    "stack",
+]

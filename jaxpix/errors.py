@@ -1,0 +1,64 @@
+"""Errors raised at jaxpix's API boundary, and the checks that raise them.
+
+Checks run on concrete values only: inside ``jit``/``vmap``/``grad`` the values are tracers,
+and each function documents what it does with out-of-range inputs there (clamping, never NaN).
+"""
+
+from __future__ import annotations
+
+import math
+
+import jax
+import numpy as np
+
+
+class JaxpixError(ValueError):
+    """Bad input at the API boundary. The message is one line: the problem, then the fix."""
+
+
+def concrete(x) -> np.ndarray | None:
+    """``x`` as a numpy array, or None when it is traced (inside jit, vmap or grad)."""
+    if isinstance(x, jax.core.Tracer):
+        return None
+    try:
+        v = np.asarray(x)
+    except (TypeError, ValueError, jax.errors.ConcretizationTypeError):
+        return None
+    return v if v.dtype.kind in "biuf" else None
+
+
+def check_finite(name: str, x, fix: str) -> None:
+    v = concrete(x)
+    if v is not None and not np.all(np.isfinite(v)):
+        raise JaxpixError(f"{name} must be finite, got {_fmt(v, np.isfinite(v))}; {fix}")
+
+
+def check_range(
+    name: str,
+    x,
+    lo: float = -math.inf,
+    hi: float = math.inf,
+    *,
+    lo_open: bool = False,
+    hi_open: bool = False,
+    fix: str = "",
+) -> None:
+    """Raise unless every element of concrete ``x`` lies in the interval (open ends as given)."""
+    v = concrete(x)
+    if v is None:
+        return
+    v = v.astype(np.float64)
+    ok = np.isfinite(v)
+    ok &= (v > lo) if lo_open else (v >= lo)
+    ok &= (v < hi) if hi_open else (v <= hi)
+    if not np.all(ok):
+        left = "(" if lo_open else "["
+        right = ")" if hi_open else "]"
+        fix = f"; {fix}" if fix else ""
+        raise JaxpixError(f"{name} must lie in {left}{lo:g}, {hi:g}{right}, got {_fmt(v, ok)}{fix}")
+
+
+def _fmt(v: np.ndarray, ok: np.ndarray) -> str:
+    if v.ndim == 0:
+        return f"{float(v):g}"
+    return f"an array of shape {v.shape} holding {float(v[~ok].flat[0]):g}"

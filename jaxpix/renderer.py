@@ -1,0 +1,427 @@
+"""The camera model y = I_Cam(s, Theta, Omega): a differentiable rasterizer of a street scene.
+
+Every edge is antialiased by exact box-filter area coverage, so the image is a continuous,
+piecewise-smooth function of the spacing, the follower's position and the leader's parameters:
+
+* the car, lamp posts and tree trunks are quads with two edges parallel to the image rows;
+  a pixel's coverage is (rows it overlaps) x (columns it overlaps at that row), which for an
+  axis-aligned rectangle is its exact area inside the pixel;
+* the road, sidewalks and facades are ray-cast per pixel, and their textures (lane dashes,
+  paving joints, windows, block boundaries) are periodic pulses integrated in closed form over
+  the pixel's footprint on the surface, so they slide continuously as the camera moves;
+* layers are composited back to front with the "over" operator.
+
+Units: metres for the scene, pixels for the image. Images are ``(H, W, 3)``, RGB in [0, 1],
+float32 (float64 if float64 inputs are given with x64 enabled).
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+from jaxtyping import Array, Float
+
+from jaxpix.camera import Camera
+from jaxpix.errors import JaxpixError, check_finite, check_range
+from jaxpix.scene import LEADER_LAYERS, Leader, Street, leader_quads
+
+_EPS = 1e-4  # smallest ray slope towards a surface; keeps distances finite at the horizon
+_T_MAX = 4000.0  # metres; beyond this everything is haze
+_Z_MIN = 0.5  # metres; street furniture nearer than this is not drawn (it is out of view)
+_N_POLES = 7  # lamp posts per side in view (about 150 m)
+_N_TREES = 9  # trees per side in view (about 110 m)
+
+Image = Float[Array, "H W 3"]
+
+
+# ---------------------------------------------------------------------------------------------
+# Box-filter primitives
+
+
+def _overlap(a, b, lo, hi):
+    """Length of [a, b] intersected with [lo, hi] (0 if disjoint)."""
+    return jnp.maximum(jnp.minimum(b, hi) - jnp.maximum(a, lo), 0.0)
+
+
+def _stripe(x, w, a, b):
+    """Fraction of the footprint [x - w/2, x + w/2] inside the interval [a, b]."""
+    return _overlap(x - w / 2, x + w / 2, a, b) / w
+
+
+def _pulse_integral(z, period, offset, length):
+    """Integral from -inf (up to a constant) of the periodic indicator of
+    [offset, offset + length) + k * period."""
+    q = z - offset
+    n = jnp.floor(q / period)
+    return n * length + jnp.clip(q - n * period, 0.0, length)
+
+
+def _pulse(z, w, period, offset, length):
+    """Fraction of the footprint [z - w/2, z + w/2] inside the periodic pulses: exact for any
+    footprint, continuous in z (the pattern slides smoothly as z changes)."""
+    hi = _pulse_integral(z + w / 2, period, offset, length)
+    lo = _pulse_integral(z - w / 2, period, offset, length)
+    return (hi - lo) / w
+
+
+# ---------------------------------------------------------------------------------------------
+# Screen-space primitives
+
+
+def quad_coverage(camera: Camera, geom: Float[Array, "8"]) -> Float[Array, "H W"]:
+    """Area coverage in [0, 1] of each pixel by one quad (see ``scene.Quads`` for ``geom``).
+
+    Both x-parallel edges project to image rows (the camera only pitches about its x axis), so
+    the quad is a trapezoid between two rows with straight sides. Per pixel row: the overlap of
+    the row with the trapezoid's rows, times the overlap of each pixel's columns with the
+    trapezoid's span at the centre of that overlap. Exact for rectangles."""
+    x0a, x1a, ya, za, x0b, x1b, yb, zb = geom
+    ua0, va = camera.project(x0a, ya, za)
+    ua1, _ = camera.project(x1a, ya, za)
+    ub0, vb = camera.project(x0b, yb, zb)
+    ub1, _ = camera.project(x1b, yb, zb)
+    rows = jnp.arange(camera.height, dtype=jnp.float32)
+    cols = jnp.arange(camera.width, dtype=jnp.float32)
+    vmin, vmax = jnp.minimum(va, vb), jnp.maximum(va, vb)
+    lo, hi = jnp.maximum(rows, vmin), jnp.minimum(rows + 1.0, vmax)
+    cov_v = jnp.maximum(hi - lo, 0.0)
+    vc = jnp.clip(0.5 * (lo + hi), vmin, vmax)
+    dv = vb - va
+    flat = jnp.abs(dv) < 1e-6
+    t = jnp.where(flat, 0.5, (vc - va) / jnp.where(flat, 1.0, dv))
+    ul, ur = ua0 + t * (ub0 - ua0), ua1 + t * (ub1 - ua1)
+    left, right = jnp.minimum(ul, ur)[:, None], jnp.maximum(ul, ur)[:, None]
+    cov_u = _overlap(left, right, cols[None, :], cols[None, :] + 1.0)
+    return cov_v[:, None] * jnp.minimum(cov_u, 1.0)
+
+
+def disk_coverage(camera: Camera, x, y, z, radius) -> Float[Array, "H W"]:
+    """Approximate area coverage of a sphere of ``radius`` metres centred at (x, y, z): a disk
+    with a one-pixel linear edge, faded by its area when smaller than a pixel."""
+    uc, vc = camera.project(x, y, z)
+    _, _, zc = camera.to_camera(x, y, z)
+    r = camera.focal_px() * radius / jnp.maximum(zc, 1e-3)
+    u, v = camera.pixel_centres()
+    d = jnp.sqrt((u - uc) ** 2 + (v - vc) ** 2 + 1e-12)
+    return jnp.clip(r + 0.5 - d, 0.0, 1.0) * jnp.clip(2.0 * r, 0.0, 1.0)
+
+
+def composite(
+    base: Image, cover: Float[Array, "K H W"], colour: Float[Array, "K 3"]
+) -> tuple[Image, Float[Array, "H W"]]:
+    """Layers of alpha ``cover[k]`` and colour ``colour[k]`` drawn over ``base`` in order
+    k = 0, 1, ... with the "over" operator. Returns the image and the layers' union alpha."""
+
+    # A sequential scan: a cumulative product over layers lowers to an O(K^2) window reduction
+    # on XLA's CPU backend, several times slower for the ~100 layers of a street.
+    def over(carry, layer):
+        image, keep = carry
+        a, c = layer
+        return (image * (1.0 - a)[..., None] + a[..., None] * c, keep * (1.0 - a)), None
+
+    init = (base, jnp.ones(base.shape[:2], base.dtype))
+    (image, keep), _ = jax.lax.scan(over, init, (cover, colour))
+    return image, 1.0 - keep
+
+
+# ---------------------------------------------------------------------------------------------
+# Background: road, sidewalks, facades, sky, lamp posts and trees
+
+
+def _sky(street: Street, dx, dy, dz):
+    elev = dy / jnp.sqrt(dx**2 + dy**2 + dz**2)
+    t = jnp.clip(elev * 2.0, 0.0, 1.0)[..., None]
+    return street.sky_horizon * (1.0 - t) + street.sky_top * t
+
+
+def _haze(colour, street: Street, distance):
+    k = (1.0 - jnp.exp(-distance / street.haze_distance))[..., None]
+    return colour * (1.0 - k) + street.haze_colour * k
+
+
+def _ground_hit(camera: Camera, u, v):
+    dx, dy, dz = camera.rays(u, v)
+    t = jnp.minimum(camera.mount_height / jnp.maximum(-dy, _EPS), _T_MAX)
+    return dx * t, dz * t, t
+
+
+def _facade_hit(camera: Camera, street: Street, u, v):
+    dx, dy, dz = camera.rays(u, v)
+    left = dx < 0
+    wall = jnp.where(left, street.facade_x[0], street.facade_x[1])
+    t = jnp.minimum(wall / jnp.maximum(jnp.abs(dx), _EPS), _T_MAX)
+    return camera.mount_height + dy * t, dz * t, t, left
+
+
+def _above_line(camera: Camera, u, v, x, y):
+    """Signed distance in pixels from pixel centre (u, v) to the image of the street-long line
+    {(x, y, z): z > 0}, positive on the side of points above it. The image lines of a facade's
+    base and roof-line all run through the vanishing point."""
+    f = camera.focal_px()
+    cx, cy = camera.principal_point()
+    vp_u, vp_v = cx, cy - f * jnp.tan(jnp.deg2rad(camera.pitch_deg))
+    p_u, p_v = camera.project(x, y, 10.0)
+    q_u, q_v = camera.project(x, y + 1.0, 10.0)  # a point above the line
+    du, dv = p_u - vp_u, p_v - vp_v
+    norm = jnp.sqrt(du**2 + dv**2 + 1e-12)
+    side = lambda a, b: (b - vp_v) * du - (a - vp_u) * dv  # noqa: E731  cross product
+    return side(u, v) / norm * jnp.sign(side(q_u, q_v))
+
+
+def _footprint(fn, u, v):
+    """Extent of one pixel's footprint on a surface, per surface coordinate: the sum of the
+    coordinate's change across the pixel in u and in v (a conservative axis-aligned box)."""
+    du = [jnp.abs(a - b) for a, b in zip(fn(u + 0.5, v), fn(u - 0.5, v), strict=True)]
+    dv = [jnp.abs(a - b) for a, b in zip(fn(u, v + 0.5), fn(u, v - 0.5), strict=True)]
+    return [jnp.maximum(a + b, 1e-4) for a, b in zip(du, dv, strict=True)]
+
+
+def _ground(camera: Camera, street: Street, position, u, v):
+    x, z, t = _ground_hit(camera, u, v)
+    wx, wz = _footprint(lambda uu, vv: _ground_hit(camera, uu, vv)[:2], u, v)
+    zw = z + position
+    rl, rr, cw, sw = street.road_left, street.road_right, street.curb_width, street.sidewalk_width
+    w_road = _stripe(x, wx, rl, rr)
+    w_curb = _stripe(x, wx, rl - cw, rl) + _stripe(x, wx, rr, rr + cw)
+    w_side = _stripe(x, wx, rl - cw - sw, rl - cw) + _stripe(x, wx, rr + cw, rr + cw + sw)
+    w_verge = jnp.clip(1.0 - w_road - w_curb - w_side, 0.0, 1.0)
+    # Asphalt patches and paving joints give the ground texture that moves past the camera.
+    patches = _pulse(zw, wz, 7.3, 0.0, 2.1) * _stripe(x, wx, rl, rr)
+    road = street.road_colour * (1.0 - 0.07 * patches)[..., None]
+    lines = jax.vmap(
+        lambda lx, lw, dash, per: (
+            _stripe(x, wx, lx - lw / 2, lx + lw / 2) * _pulse(zw, wz, per, 0.0, dash)
+        )
+    )(street.line_x, street.line_width, street.line_dash, street.line_period)
+    paint = jnp.sum(lines[..., None] * street.line_colour[:, None, None, :], axis=0)
+    road = road * (1.0 - jnp.sum(lines, 0))[..., None] + paint
+    joints = _pulse(zw, wz, street.tile_period, 0.0, 0.05)
+    side = street.sidewalk_colour * (1.0 - 0.3 * joints)[..., None]
+    colour = (
+        w_road[..., None] * road
+        + w_curb[..., None] * street.curb_colour
+        + w_side[..., None] * side
+        + w_verge[..., None] * street.verge_colour
+    )
+    dist = t * jnp.sqrt(sum(c**2 for c in camera.rays(u, v)))
+    return _haze(colour, street, dist)
+
+
+def _facade(camera: Camera, street: Street, position, u, v):
+    """Colour of the facade each pixel's ray meets, its coverage (facade rather than sky) and
+    the coverage of the ground in front of it."""
+    y, z, t, left = _facade_hit(camera, street, u, v)
+    wall_x = jnp.where(left, -street.facade_x[0], street.facade_x[1])
+    wy, wz = _footprint(lambda uu, vv: _facade_hit(camera, street, uu, vv)[:2], u, v)
+    zw = z + position
+    offset = jnp.where(left, street.block_offset[0], street.block_offset[1])
+    # Each side's blocks, with colour and height, box-filtered over the footprint: (H, W, 4).
+    table = jnp.concatenate([street.block_colour, street.block_height[..., None]], axis=-1)
+    attrs = _blocks(zw, wz, offset, street.block_length, table, jnp.where(left, 0, 1))
+    base, height = attrs[..., :3], attrs[..., 3]
+    top = jnp.clip(0.5 - _above_line(camera, u, v, wall_x, height), 0.0, 1.0)
+    allowed = _stripe(y, wy, street.ground_floor, height - 1.2)
+    win = (
+        _pulse(zw, wz, street.window_period, offset, street.window_width)
+        * _pulse(y, wy, street.floor_height, street.ground_floor, street.window_height)
+        * allowed
+    )
+    gap = _pulse(zw, wz, street.block_length, offset - 0.25, 0.5)
+    colour = base * (1.0 - win)[..., None] + street.window_colour * win[..., None]
+    colour = colour * (1.0 - 0.45 * gap)[..., None]
+    dist = t * jnp.sqrt(sum(c**2 for c in camera.rays(u, v)))
+    ground = 1.0 - jnp.clip(0.5 + _above_line(camera, u, v, wall_x, 0.0), 0.0, 1.0)
+    return _haze(colour, street, dist), top, ground
+
+
+def _blocks(z, w, offset, length, table, side):
+    """Box filter over [z - w/2, z + w/2] of the piecewise-constant attribute that takes value
+    ``table[side, k]`` on block k = floor((z - offset) / length) mod N. Exact for any footprint
+    (an integral of a periodic step function, differenced), continuous in z. ``table`` is
+    (2, N, C) and ``side`` selects the row per pixel; returns (..., C)."""
+    n_blocks = table.shape[1]
+    cum = jnp.concatenate([jnp.zeros_like(table[:, :1]), jnp.cumsum(table, axis=1)], axis=1)
+    total = cum[:, -1]  # (2, C)
+
+    def integral(zz):  # in units of block lengths, up to the cycle count
+        q = (zz - offset) / length
+        n = jnp.floor(q)
+        cycle = jnp.floor(n / n_blocks)
+        k = (n - cycle * n_blocks).astype(jnp.int32)
+        part = cum[side, k] + table[side, k] * (q - n)[..., None]
+        return cycle, part
+
+    c_hi, p_hi = integral(z + w / 2)
+    c_lo, p_lo = integral(z - w / 2)
+    # Differencing the cycle counts first keeps float32 exact far down the street.
+    return ((c_hi - c_lo)[..., None] * total[side] + p_hi - p_lo) * (length / w)[..., None]
+
+
+def _furniture(camera: Camera, street: Street, position):
+    """Coverage (K, H, W) and colour (K, 3) of every lamp post, lamp arm, tree trunk and crown
+    in view, both sides of the street."""
+
+    def row(period, offset, n):  # (2, n) depths ahead of the camera, and their fade
+        first = jnp.ceil((position + _Z_MIN - offset) / period)
+        z = (first[:, None] + jnp.arange(n, dtype=jnp.float32)) * period + offset[:, None]
+        z = z - position
+        # Fade in over the first metre (out of view for fields of view up to ~125 degrees)
+        # and out over the last period, so posts entering and leaving the set are continuous.
+        fade = jnp.clip(z - _Z_MIN, 0.0, 1.0) * jnp.clip((_Z_MIN + n * period - z) / period, 0, 1)
+        return z, fade
+
+    def quads(x0, x1, y0, y1, z):  # vertical quads facing the camera, (2, n, 8)
+        x0, x1, y0, y1, z = jnp.broadcast_arrays(x0, x1, y0, y1, z)
+        return jnp.stack([x0, x1, y0, z, x0, x1, y1, z], axis=-1)
+
+    def cover(geom):
+        return jax.vmap(lambda g: quad_coverage(camera, g))(geom.reshape(-1, 8))
+
+    zp, fade_p = row(street.pole_period, street.pole_offset, _N_POLES)
+    xp, r, hp = street.pole_x[:, None], street.pole_radius, street.pole_height
+    arm = xp + jnp.array([[1.3], [-1.3]])  # lamp arms reach over the road
+    pole_geom = jnp.concatenate(
+        [
+            quads(xp - r, xp + r, 0.0, hp, zp),
+            quads(jnp.minimum(xp, arm), jnp.maximum(xp, arm), hp - 0.18, hp, zp),
+        ]
+    )
+    pole_alpha = jnp.tile((street.pole_opacity * fade_p).reshape(-1), 2)
+
+    zt, fade_t = row(street.tree_period, street.tree_offset, _N_TREES)
+    xt, rt, ht, rc = (
+        street.tree_x[:, None],
+        street.trunk_radius,
+        street.trunk_height,
+        street.canopy_radius,
+    )
+    # The trunk stops where the crown starts, so the two never overlap (see _over_unordered).
+    trunks = cover(quads(xt - rt, xt + rt, 0.0, ht, zt))
+    xt_b, zt_b = jnp.broadcast_arrays(xt, zt)
+    crowns = jax.vmap(lambda x, z: disk_coverage(camera, x, ht + rc, z, rc))(
+        xt_b.reshape(-1), zt_b.reshape(-1)
+    )
+    tree_alpha = (street.tree_opacity * fade_t).reshape(-1)
+
+    cov = jnp.concatenate(
+        [
+            cover(pole_geom) * pole_alpha[:, None, None],
+            trunks * tree_alpha[:, None, None],
+            crowns * tree_alpha[:, None, None],
+        ]
+    )
+    n_p, n_t = pole_alpha.shape[0], tree_alpha.shape[0]
+    colour = jnp.concatenate(
+        [
+            jnp.broadcast_to(street.pole_colour, (n_p, 3)),
+            jnp.broadcast_to(street.trunk_colour, (n_t, 3)),
+            jnp.broadcast_to(street.canopy_colour, (n_t, 3)),
+        ]
+    )
+    depth = jnp.concatenate([jnp.tile(zp.reshape(-1), 2), zt.reshape(-1), zt.reshape(-1)])
+    return cov, _haze(colour, street, depth)
+
+
+def _over_unordered(image: Image, cover: Float[Array, "K H W"], colour: Float[Array, "K 3"]):
+    """Draw layers that barely overlap (posts on one side of the street touch only their own
+    arm, or neighbours of the same kind near the vanishing point) in one pass: coverage adds
+    up (clipped at 1) and colours mix by coverage, independent of order. A sequential "over"
+    of the ~60 layers costs several times more on the CPU."""
+    k, h, w = cover.shape
+    flat = cover.reshape(k, h * w)
+    weight = jnp.sum(flat, axis=0)
+    paint = (colour.T @ flat).T.reshape(h, w, 3)  # sum_k cover_k colour_k
+    alpha = jnp.minimum(weight, 1.0).reshape(h, w)
+    mean = paint / jnp.maximum(weight, 1e-6).reshape(h, w, 1)
+    return image * (1.0 - alpha)[..., None] + mean * alpha[..., None]
+
+
+def render_background(camera: Camera, street: Street, position=0.0) -> Image:
+    """The street without the leading car (the paper's y0), seen from ``position`` metres
+    along it."""
+    u, v = camera.pixel_centres()
+    dx, dy, dz = camera.rays(u, v)
+    sky = _sky(street, dx, dy, dz)
+    facade, top, ground_cover = _facade(camera, street, position, u, v)
+    image = sky * (1.0 - top)[..., None] + facade * top[..., None]
+    ground = _ground(camera, street, position, u, v)
+    image = image * (1.0 - ground_cover)[..., None] + ground * ground_cover[..., None]
+    cover, colour = _furniture(camera, street, position)
+    return _over_unordered(image, cover, colour)
+
+
+# ---------------------------------------------------------------------------------------------
+# The camera model
+
+
+def leader_coverage(camera: Camera, leader: Leader, spacing) -> Float[Array, "P H W"]:
+    """Coverage of every part of the car (``scene.LEADER_PARTS`` order), each on its own."""
+    spacing = jnp.maximum(spacing, camera.near)
+    quads = leader_quads(leader, spacing)
+    return jax.vmap(lambda g: quad_coverage(camera, g))(quads.geom)
+
+
+def _check(camera, street, leader, spacing, position):
+    camera.check()
+    if leader is not None:
+        leader.check()
+    if not isinstance(street, Street):
+        raise JaxpixError(
+            f"street must be a Street (see jaxpix.get_street), got {type(street).__name__}"
+        )
+    check_range(
+        "spacing",
+        spacing,
+        0.0,
+        lo_open=True,
+        fix="give the distance to the leader's rear in metres, or leader=None for no car",
+    )
+    check_finite("position", position, "give the follower's travelled distance in metres")
+
+
+def render_layers(
+    camera: Camera, street: Street, leader: Leader | None, spacing, position=0.0
+) -> tuple[Image, Image, Float[Array, "H W"]]:
+    """``(image, background, alpha)``: the camera image, the same view without the car, and the
+    car's silhouette coverage in [0, 1] (its shadow excluded). See ``render``."""
+    _check(camera, street, leader, spacing, position)
+    background = render_background(camera, street, position)
+    if leader is None:
+        return background, background, jnp.zeros(background.shape[:2], background.dtype)
+    cover = leader_coverage(camera, leader, spacing)
+    quads = leader_quads(leader, jnp.maximum(spacing, camera.near))
+    # Merge the parts of each layer: coverage adds, colour mixes by coverage.
+    layers = jnp.asarray(LEADER_LAYERS)
+    n_layers = LEADER_LAYERS[-1] + 1
+    a = jax.ops.segment_sum(cover, layers, n_layers)
+    paint = jax.ops.segment_sum(cover[..., None] * quads.colour[:, None, None, :], layers, n_layers)
+    colour = paint / jnp.maximum(a, 1e-6)[..., None]
+    alpha = jnp.minimum(a, 1.0)
+    opacity = jax.ops.segment_max(quads.opacity, layers, n_layers)
+    solid = jax.ops.segment_max(quads.solid, layers, n_layers)
+    image = background
+    for k in range(n_layers):  # a dozen layers: unrolled "over"
+        ak = (alpha[k] * opacity[k])[..., None]
+        image = image * (1.0 - ak) + colour[k] * ak
+    silhouette = 1.0 - jnp.prod(1.0 - alpha * solid[:, None, None], axis=0)
+    return jnp.clip(image, 0.0, 1.0), background, silhouette
+
+
+def render(camera: Camera, street: Street, leader: Leader | None, spacing, position=0.0) -> Image:
+    """The follower's camera image: I_Cam(spacing, leader, street) at ``position``.
+
+    Args:
+      camera: the pinhole camera (sizes static).
+      street: background parameters Omega (``get_street``).
+      leader: the car, Theta (``get_leader``); ``None`` renders the background only (y0).
+      spacing: metres from the camera to the leader's rear face. Outside jit it must be
+        finite and > 0; inside jit values below ``camera.near`` are clamped to it (the car then
+        stops growing, and the gradient with respect to spacing is zero).
+      position: metres the follower has travelled along the street; the background (lane
+        dashes, facades, posts) moves past as it grows, continuously.
+
+    Returns:
+      ``(H, W, 3)`` image, RGB in [0, 1]. Jittable; vmappable over spacing, position, street,
+      leader and camera leaves; differentiable with respect to all of them.
+    """
+    return render_layers(camera, street, leader, spacing, position)[0]

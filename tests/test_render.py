@@ -1,0 +1,276 @@
+"""The camera model: geometry, antialiasing, gradients, the moving background, batching."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxpix as jp
+from jaxpix import renderer
+
+CAM = jp.Camera(width=48, height=40)  # not square on purpose
+RED = jp.get_leader("red")
+
+
+@pytest.fixture(scope="module")
+def street():
+    return jp.get_street("downtown")
+
+
+@pytest.fixture(scope="module")
+def render():
+    return jax.jit(jp.render)
+
+
+def _pinhole(camera, x, y, z):
+    """Independent pinhole projection (pitch 0), numpy."""
+    f = (camera.width / 2) / np.tan(np.deg2rad(float(camera.fov_deg)) / 2)
+    return camera.width / 2 + f * x / z, camera.height / 2 - f * (y - camera.mount_height) / z
+
+
+# Big enough that the car at 50 m still spans two pixel rows, so that some row (and column)
+# of its silhouette is fully covered and a row sum is its extent.
+@pytest.mark.parametrize(
+    "camera", [jp.Camera(width=320, height=240), jp.Camera(width=256, height=200, fov_deg=70.0)]
+)
+def test_pinhole_extents(camera):
+    f = (camera.width / 2) / np.tan(np.deg2rad(float(camera.fov_deg)) / 2)
+    parts = jax.jit(jp.leader_coverage)
+    w, h, l = float(RED.width), float(RED.height), float(RED.length)
+    render = jax.jit(jp.render_layers)
+    street = jp.get_street("downtown")
+    for s in np.linspace(5.0, 50.0, 10):
+        cov = np.asarray(parts(camera, RED, s))
+        union = np.asarray(render(camera, street, RED, s)[2])
+        # As wide as the rear face, a rectangle facing the camera: f * W / s pixels.
+        assert abs(union.sum(1).max() - f * w / s) < 0.5, s
+        # Down the centre: from the bumper's lower edge (0.12 H) to the farther of the roof's
+        # rear edge and the boot lid's far edge, projected independently.
+        _, v_bottom = _pinhole(camera, 0.0, 0.12 * h, s)
+        v_top = min(
+            _pinhole(camera, 0.0, 0.58 * h, s + l)[1], _pinhole(camera, 0.0, h, s + 0.72 * l)[1]
+        )
+        centre = union[:, camera.width // 2 - 1 : camera.width // 2 + 1].sum(0).max()
+        assert abs(centre - (v_bottom - v_top)) < 0.5, s
+        # The rear face alone: f * (0.58 - 0.12) H / s tall where the silhouette is that face.
+        rear = cov[jp.LEADER_PARTS.index("body_rear")]
+        assert abs(rear.sum(0).max() - f * 0.46 * h / s) < 0.5, s
+
+
+def test_quad_coverage_is_exact_area():
+    rng = np.random.default_rng(0)
+    cam = jp.Camera(width=32, height=24)
+    f = float(cam.focal_px())
+    for _ in range(20):
+        z = rng.uniform(3.0, 30.0)
+        x0, x1 = np.sort(rng.uniform(-0.4, 0.4, 2) * z)
+        y0, y1 = np.sort(rng.uniform(2.4 - 0.3 * z, 2.4 + 0.3 * z, 2))
+        geom = jnp.array([x0, x1, y0, z, x0, x1, y1, z], jnp.float32)
+        cov = np.asarray(jp.quad_coverage(cam, geom))
+        area = (f * (x1 - x0) / z) * (f * (y1 - y0) / z)
+        assert cov.min() >= 0 and cov.max() <= 1 + 1e-6
+        np.testing.assert_allclose(cov.sum(), area, rtol=1e-4, atol=1e-3)
+
+
+def test_pulse_matches_brute_force_average():
+    rng = np.random.default_rng(1)
+    for _ in range(50):
+        period = rng.uniform(0.5, 5.0)
+        length = rng.uniform(0.0, period)
+        offset = rng.uniform(-5, 5)
+        z, w = rng.uniform(-20, 20), rng.uniform(0.01, 12.0)
+        got = float(renderer._pulse(z, w, period, offset, length))
+        zs = np.linspace(z - w / 2, z + w / 2, 200001)
+        want = np.mean(np.mod(zs - offset, period) < length)
+        assert abs(got - want) < 1e-3
+
+
+def test_blocks_match_brute_force_average():
+    rng = np.random.default_rng(2)
+    table = jnp.asarray(rng.uniform(0, 1, (2, jp.N_BLOCKS, 2)), jnp.float32)
+    length, offset = 7.0, 3.0
+    for _ in range(30):
+        z, w, side = rng.uniform(-100, 300), rng.uniform(0.05, 120.0), int(rng.integers(2))
+        got = np.asarray(
+            renderer._blocks(jnp.float32(z), jnp.float32(w), offset, length, table, side)
+        )
+        zs = np.linspace(z - w / 2, z + w / 2, 100001)
+        k = np.floor((zs - offset) / length).astype(int) % jp.N_BLOCKS
+        want = np.asarray(table)[side, k].mean(0)
+        np.testing.assert_allclose(got, want, atol=2e-3)
+
+
+def test_composite_matches_loop():
+    rng = np.random.default_rng(3)
+    base = rng.uniform(0, 1, (5, 6, 3)).astype(np.float32)
+    cover = rng.uniform(0, 1, (4, 5, 6)).astype(np.float32)
+    colour = rng.uniform(0, 1, (4, 3)).astype(np.float32)
+    image, alpha = jp.composite(base, cover, colour)
+    want, keep = base.copy(), np.ones((5, 6), np.float32)
+    for a, c in zip(cover, colour, strict=True):
+        want = want * (1 - a[..., None]) + a[..., None] * c
+        keep = keep * (1 - a)
+    np.testing.assert_allclose(image, want, rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(alpha, 1 - keep, rtol=1e-5, atol=1e-6)
+
+
+def test_image_format(street, render):
+    img = render(CAM, street, RED, 12.0, 3.0)
+    assert img.shape == (40, 48, 3) and img.dtype == jnp.float32
+    assert float(img.min()) >= 0.0 and float(img.max()) <= 1.0
+    assert np.isfinite(np.asarray(img)).all()
+
+
+def _weighted(weights, spacing, position, leader, street):
+    return jnp.sum(weights * jp.render(CAM, street, leader, spacing, position))
+
+
+_weighted_value = jax.jit(_weighted)
+_weighted_grad = jax.jit(jax.grad(_weighted, argnums=(1, 2, 3)))
+
+
+def test_gradient_wrt_spacing_matches_finite_differences(street):
+    with jax.enable_x64(True):
+        projection = jax.random.uniform(jax.random.key(0), CAM.shape, jnp.float64)
+        for name, weights in (
+            ("sum", jnp.ones(CAM.shape, jnp.float64)),
+            ("projection", projection),
+        ):
+            for spacing in (5.0, 8.0, 13.0, 21.0, 34.0, 50.0):
+                s, p, h = jnp.float64(spacing), jnp.float64(2.0), 1e-4
+                g = float(_weighted_grad(weights, s, p, RED, street)[0])
+                hi = _weighted_value(weights, s + h, p, RED, street)
+                lo = _weighted_value(weights, s - h, p, RED, street)
+                fd = float((hi - lo) / (2 * h))
+                assert abs(fd) > 1e-3  # the image does depend on spacing
+                assert abs(g - fd) <= 0.02 * abs(fd), (name, spacing, g, fd)
+
+
+def test_gradients_wrt_position_and_leader(street):
+    with jax.enable_x64(True):
+        weights = jax.random.uniform(jax.random.key(1), CAM.shape, jnp.float64)
+        s, p, h = jnp.float64(7.0), jnp.float64(3.0), 1e-4
+        _, g_pos, g_leader = _weighted_grad(weights, s, p, RED, street)
+        hi = _weighted_value(weights, s, p + h, RED, street)
+        lo = _weighted_value(weights, s, p - h, RED, street)
+        fd = float((hi - lo) / (2 * h))
+        assert abs(fd) > 1e-3
+        assert abs(float(g_pos) - fd) <= 0.02 * abs(fd)
+    for leaf in jax.tree_util.tree_leaves(g_leader):
+        assert np.all(np.isfinite(np.asarray(leaf))) and np.any(np.asarray(leaf) != 0)
+
+
+def test_continuity_in_spacing_and_position(street, render):
+    for which in ("spacing", "position"):
+        changes = []
+        for h in (1.0, 1e-1, 1e-2, 1e-3):
+            a = render(CAM, street, RED, 11.3, 4.7)
+            b = (
+                render(CAM, street, RED, 11.3 + h, 4.7)
+                if which == "spacing"
+                else render(CAM, street, RED, 11.3, 4.7 + h)
+            )
+            changes.append(float(jnp.abs(a - b).sum()))
+        assert changes[0] > 0.5, which  # the image does move
+        # L1 change goes to zero with h, at least linearly (Lipschitz)
+        for h, c in zip((1.0, 1e-1, 1e-2, 1e-3), changes, strict=True):
+            assert c <= 2 * changes[0] * h + 1e-3, (which, h, c, changes)
+
+
+def test_frozen_background(street, render):
+    a, b = render(CAM, street, RED, 8.0, 5.0), render(CAM, street, RED, 25.0, 5.0)
+    parts = jax.jit(jp.leader_coverage)
+    away = (parts(CAM, RED, 8.0).sum(0) == 0) & (parts(CAM, RED, 25.0).sum(0) == 0)
+    assert float(away.mean()) > 0.8
+    np.testing.assert_array_equal(np.asarray(a)[away], np.asarray(b)[away])
+    background = jax.jit(jp.render_background)
+    bg0 = background(CAM, street, 5.0)
+    # (another compiled graph: equal up to float rounding)
+    np.testing.assert_allclose(np.asarray(bg0)[away], np.asarray(a)[away], atol=1e-5)
+    # ... while the background itself moves with the camera
+    bg1 = background(CAM, street, 12.0)
+    assert float(jnp.abs(bg0 - bg1).mean()) > 0.01
+
+
+def test_background_only_equals_render_without_leader(street, render):
+    np.testing.assert_allclose(
+        np.asarray(render(CAM, street, None, None, 3.0)),
+        np.asarray(jax.jit(jp.render_background)(CAM, street, 3.0)),
+        atol=1e-5,
+    )
+
+
+def test_vmap_equals_loop():
+    streets = [jp.get_street(n) for n in ("downtown", "dusk", 1234)]
+    spacings = jnp.array([6.0, 17.0, 41.0])
+    positions = jnp.array([0.0, 33.0, 250.0])
+    batched = jax.jit(jax.vmap(jp.render, in_axes=(None, 0, None, 0, 0)))(
+        CAM, jp.stack(streets), RED, spacings, positions
+    )
+    for i, st in enumerate(streets):
+        single = jax.jit(jp.render)(CAM, st, RED, spacings[i], positions[i])
+        # equal up to float32 rounding of the street coordinate 250 m down the road
+        np.testing.assert_allclose(batched[i], single, atol=1e-3)
+    leaders = jp.stack([jp.get_leader(c) for c in ("red", "blue", "white")])
+    over_leaders = jax.jit(jax.vmap(jp.render, in_axes=(None, None, 0, None, None)))(
+        CAM, streets[0], leaders, 10.0, 0.0
+    )
+    single = jax.jit(jp.render)(CAM, streets[0], jp.get_leader("blue"), 10.0)
+    np.testing.assert_allclose(over_leaders[1], single, atol=1e-4)
+
+
+def test_near_limit_is_clamped_inside_jit(street, render):
+    close = render(CAM, street, RED, 0.05, 0.0)
+    at_near = render(CAM, street, RED, CAM.near, 0.0)
+    assert np.isfinite(np.asarray(close)).all()
+    np.testing.assert_array_equal(np.asarray(close), np.asarray(at_near))
+    g = jax.grad(lambda s: render(CAM, street, RED, s, 0.0).sum())(0.05)
+    assert float(g) == 0.0
+
+
+def test_streets_are_distinct_and_split():
+    assert len(jp.STREETS) >= 8
+    assert set(jp.TRAIN_STREETS).isdisjoint(jp.HELDOUT_STREETS)
+    assert len(jp.TRAIN_STREETS) == 4 and len(jp.HELDOUT_STREETS) == 4
+    assert {"red", "blue"} <= set(jp.LEADER_COLOURS)
+    background = jax.jit(jp.render_background)
+    views = [np.asarray(background(CAM, jp.get_street(n), 0.0)) for n in jp.STREETS]
+    for i in range(len(views)):
+        for j in range(i):
+            assert np.abs(views[i] - views[j]).mean() > 0.03, (i, j)
+    # a seed is deterministic
+    np.testing.assert_array_equal(
+        np.asarray(jp.make_street(77).block_colour), np.asarray(jp.make_street(77).block_colour)
+    )
+
+
+def test_pitch_keeps_image_valid(street):
+    cam = jp.Camera(width=32, height=24, pitch_deg=8.0)
+    render = jax.jit(jp.render)
+    img = render(cam, street, RED, 9.0, 1.0)
+    assert np.isfinite(np.asarray(img)).all()
+    level = render(jp.Camera(width=32, height=24), street, RED, 9.0, 1.0)
+    # looking down shows more road: the image's lower half darkens towards the asphalt
+    assert float(img[12:].mean()) != pytest.approx(float(level[12:].mean()), abs=1e-3)
+
+
+@pytest.mark.parametrize(
+    "call, match",
+    [
+        (lambda s: jp.render(CAM, s, RED, 0.0), "spacing"),
+        (lambda s: jp.render(CAM, s, RED, -3.0), "spacing"),
+        (lambda s: jp.render(CAM, s, RED, float("nan")), "spacing"),
+        (lambda s: jp.render(CAM, s, RED, 5.0, float("inf")), "position"),
+        (lambda s: jp.Camera(width=0, height=10), "width"),
+        (lambda s: jp.Camera(width=10, height=-2), "height"),
+        (lambda s: jp.render(jp.Camera(fov_deg=180.0), s, RED, 5.0), "fov"),
+        (lambda s: jp.render(jp.Camera(fov_deg=0.0), s, RED, 5.0), "fov"),
+        (lambda s: jp.get_street("atlantis"), "unknown street"),
+        (lambda s: jp.get_leader("mauve"), "unknown leader colour"),
+        (lambda s: jp.render(CAM, s, jp.Leader(colour=(2.0, 0, 0)), 5.0), "colour"),
+    ],
+)
+def test_bad_input_is_one_line_error(street, call, match):
+    with pytest.raises(jp.JaxpixError, match=match) as info:
+        call(street)
+    assert "\n" not in str(info.value)
