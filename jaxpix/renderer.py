@@ -3,9 +3,10 @@
 Every edge is antialiased by exact box-filter area coverage, so the image is a continuous,
 piecewise-smooth function of the spacing, the follower's position and the leader's parameters:
 
-* the car, lamp posts and tree trunks are quads with two edges parallel to the image rows;
-  a pixel's coverage is (rows it overlaps) x (columns it overlaps at that row), which for an
-  axis-aligned rectangle is its exact area inside the pixel;
+* the car is quads with two edges parallel to the image rows; a pixel's coverage is (rows
+  it overlaps) x (columns it overlaps at that row), which for an axis-aligned rectangle is
+  its exact area inside the pixel; lamp posts and trees are upright boxes, drawn as sums of
+  separable row x column profiles;
 * the road, sidewalks and facades are ray-cast per pixel, and their textures (lane dashes,
   paving joints, windows, block boundaries) are periodic pulses integrated in closed form over
   the pixel's footprint on the surface, so they slide continuously as the camera moves;
@@ -93,17 +94,6 @@ def quad_coverage(camera: Camera, geom: Float[Array, "8"]) -> Float[Array, "H W"
     left, right = jnp.minimum(ul, ur)[:, None], jnp.maximum(ul, ur)[:, None]
     cov_u = _overlap(left, right, cols[None, :], cols[None, :] + 1.0)
     return cov_v[:, None] * jnp.minimum(cov_u, 1.0)
-
-
-def disk_coverage(camera: Camera, x, y, z, radius) -> Float[Array, "H W"]:
-    """Approximate area coverage of a sphere of ``radius`` metres centred at (x, y, z): a disk
-    with a one-pixel linear edge, faded by its area when smaller than a pixel."""
-    uc, vc = camera.project(x, y, z)
-    _, _, zc = camera.to_camera(x, y, z)
-    r = camera.focal_px() * radius / jnp.maximum(zc, 1e-3)
-    u, v = camera.pixel_centres()
-    d = jnp.sqrt((u - uc) ** 2 + (v - vc) ** 2 + 1e-12)
-    return jnp.clip(r + 0.5 - d, 0.0, 1.0) * jnp.clip(2.0 * r, 0.0, 1.0)
 
 
 def composite(
@@ -257,9 +247,25 @@ def _blocks(z, w, offset, length, table, side):
     return ((c_hi - c_lo)[..., None] * total[side] + p_hi - p_lo) * (length / w)[..., None]
 
 
+def _box_profiles(camera: Camera, x0, x1, y0, y1, z):
+    """Row and column coverage profiles, (..., H) and (..., W), of upright boxes
+    [x0, x1] x [y0, y1] at depth z. A box's pixel coverage is their outer product: exact for a
+    level camera; with pitch, furniture stays upright in the image (its vertical edges do not
+    converge), an approximation of the background only."""
+    u0, v0 = camera.project(x0, y0, z)
+    u1, v1 = camera.project(x1, y1, z)
+    rows = jnp.arange(camera.height, dtype=jnp.float32)
+    cols = jnp.arange(camera.width, dtype=jnp.float32)
+    lo_v, hi_v = jnp.minimum(v0, v1)[..., None], jnp.maximum(v0, v1)[..., None]
+    lo_u, hi_u = jnp.minimum(u0, u1)[..., None], jnp.maximum(u0, u1)[..., None]
+    return _overlap(lo_v, hi_v, rows, rows + 1.0), _overlap(lo_u, hi_u, cols, cols + 1.0)
+
+
 def _furniture(camera: Camera, street: Street, position):
-    """Coverage (K, H, W) and colour (K, 3) of every lamp post, lamp arm, tree trunk and crown
-    in view, both sides of the street."""
+    """Row profiles (K, H), column profiles (K, W), signed weights (K,) and colours (K, 3) of
+    the boxes that draw every lamp post, lamp arm, tree trunk and crown in view, both sides.
+    A crown is an octagon: the union of a wide and a tall box, as wide + tall - their overlap
+    (coverage is linear in area, so inclusion-exclusion is exact)."""
 
     def row(period, offset, n):  # (2, n) depths ahead of the camera, and their fade
         first = jnp.ceil((position + _Z_MIN - offset) / period)
@@ -270,70 +276,45 @@ def _furniture(camera: Camera, street: Street, position):
         fade = jnp.clip(z - _Z_MIN, 0.0, 1.0) * jnp.clip((_Z_MIN + n * period - z) / period, 0, 1)
         return z, fade
 
-    def quads(x0, x1, y0, y1, z):  # vertical quads facing the camera, (2, n, 8)
-        x0, x1, y0, y1, z = jnp.broadcast_arrays(x0, x1, y0, y1, z)
-        return jnp.stack([x0, x1, y0, z, x0, x1, y1, z], axis=-1)
-
-    def cover(geom):
-        return jax.vmap(lambda g: quad_coverage(camera, g))(geom.reshape(-1, 8))
-
     zp, fade_p = row(street.pole_period, street.pole_offset, _N_POLES)
     xp, r, hp = street.pole_x[:, None], street.pole_radius, street.pole_height
     arm = xp + jnp.array([[1.3], [-1.3]])  # lamp arms reach over the road
-    pole_geom = jnp.concatenate(
-        [
-            quads(xp - r, xp + r, 0.0, hp, zp),
-            quads(jnp.minimum(xp, arm), jnp.maximum(xp, arm), hp - 0.18, hp, zp),
-        ]
-    )
-    pole_alpha = jnp.tile((street.pole_opacity * fade_p).reshape(-1), 2)
-
     zt, fade_t = row(street.tree_period, street.tree_offset, _N_TREES)
-    xt, rt, ht, rc = (
-        street.tree_x[:, None],
-        street.trunk_radius,
-        street.trunk_height,
-        street.canopy_radius,
-    )
-    # The trunk stops where the crown starts, so the two never overlap (see _over_unordered).
-    trunks = cover(quads(xt - rt, xt + rt, 0.0, ht, zt))
-    xt_b, zt_b = jnp.broadcast_arrays(xt, zt)
-    crowns = jax.vmap(lambda x, z: disk_coverage(camera, x, ht + rc, z, rc))(
-        xt_b.reshape(-1), zt_b.reshape(-1)
-    )
-    tree_alpha = (street.tree_opacity * fade_t).reshape(-1)
-
-    cov = jnp.concatenate(
-        [
-            cover(pole_geom) * pole_alpha[:, None, None],
-            trunks * tree_alpha[:, None, None],
-            crowns * tree_alpha[:, None, None],
-        ]
-    )
-    n_p, n_t = pole_alpha.shape[0], tree_alpha.shape[0]
-    colour = jnp.concatenate(
-        [
-            jnp.broadcast_to(street.pole_colour, (n_p, 3)),
-            jnp.broadcast_to(street.trunk_colour, (n_t, 3)),
-            jnp.broadcast_to(street.canopy_colour, (n_t, 3)),
-        ]
-    )
-    depth = jnp.concatenate([jnp.tile(zp.reshape(-1), 2), zt.reshape(-1), zt.reshape(-1)])
-    return cov, _haze(colour, street, depth)
+    xt, rt, ht = street.tree_x[:, None], street.trunk_radius, street.trunk_height
+    rc = street.canopy_radius
+    yc = ht + rc  # crown centre; the trunk stops at the crown, so they never overlap
+    k = 0.62  # the octagon's narrow side, as a fraction of its diameter
+    pole_a, tree_a = street.pole_opacity * fade_p, street.tree_opacity * fade_t
+    boxes = [  # (x0, x1, y0, y1, z, weight, colour)
+        (xp - r, xp + r, 0.0, hp, zp, pole_a, street.pole_colour),
+        (jnp.minimum(xp, arm), jnp.maximum(xp, arm), hp - 0.18, hp, zp, pole_a, street.pole_colour),
+        (xt - rt, xt + rt, 0.0, ht, zt, tree_a, street.trunk_colour),
+        (xt - rc, xt + rc, yc - k * rc, yc + k * rc, zt, tree_a, street.canopy_colour),
+        (xt - k * rc, xt + k * rc, yc - rc, yc + rc, zt, tree_a, street.canopy_colour),
+        (xt - k * rc, xt + k * rc, yc - k * rc, yc + k * rc, zt, -tree_a, street.canopy_colour),
+    ]
+    rows, cols, weights, colours = [], [], [], []
+    for x0, x1, y0, y1, z, w, c in boxes:
+        x0, x1, y0, y1, z, w = (a.reshape(-1) for a in jnp.broadcast_arrays(x0, x1, y0, y1, z, w))
+        pr, pc = _box_profiles(camera, x0, x1, y0, y1, z)
+        rows.append(pr)
+        cols.append(pc)
+        weights.append(w)
+        colours.append(_haze(jnp.broadcast_to(c, (z.shape[0], 3)), street, z))
+    cat = jnp.concatenate
+    return cat(rows), cat(cols), cat(weights), cat(colours)
 
 
-def _over_unordered(image: Image, cover: Float[Array, "K H W"], colour: Float[Array, "K 3"]):
-    """Draw layers that barely overlap (posts on one side of the street touch only their own
-    arm, or neighbours of the same kind near the vanishing point) in one pass: coverage adds
-    up (clipped at 1) and colours mix by coverage, independent of order. A sequential "over"
-    of the ~60 layers costs several times more on the CPU."""
-    k, h, w = cover.shape
-    flat = cover.reshape(k, h * w)
-    weight = jnp.sum(flat, axis=0)
-    paint = (colour.T @ flat).T.reshape(h, w, 3)  # sum_k cover_k colour_k
-    alpha = jnp.minimum(weight, 1.0).reshape(h, w)
-    mean = paint / jnp.maximum(weight, 1e-6).reshape(h, w, 1)
-    return image * (1.0 - alpha)[..., None] + mean * alpha[..., None]
+def _draw_boxes(image: Image, rows, cols, weight, colour) -> Image:
+    """Draw separable layers that overlap only where they share a colour (posts touch only
+    their own arm, crowns are built of overlapping boxes): coverage adds up (clipped to 1) and
+    colours mix by coverage. Small matrix products instead of ~100 full-image layers."""
+    wrows = rows * weight[:, None]
+    alpha = wrows.T @ cols  # (H, W): sum_k weight_k row_k col_k
+    paint = jnp.einsum("kh,kw,kc->hwc", wrows, cols, colour)
+    mean = paint / jnp.maximum(alpha, 1e-6)[..., None]
+    a = jnp.clip(alpha, 0.0, 1.0)[..., None]
+    return image * (1.0 - a) + mean * a
 
 
 def render_background(camera: Camera, street: Street, position=0.0) -> Image:
@@ -346,8 +327,7 @@ def render_background(camera: Camera, street: Street, position=0.0) -> Image:
     image = sky * (1.0 - top)[..., None] + facade * top[..., None]
     ground = _ground(camera, street, position, u, v)
     image = image * (1.0 - ground_cover)[..., None] + ground * ground_cover[..., None]
-    cover, colour = _furniture(camera, street, position)
-    return _over_unordered(image, cover, colour)
+    return _draw_boxes(image, *_furniture(camera, street, position))
 
 
 # ---------------------------------------------------------------------------------------------

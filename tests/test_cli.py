@@ -1,0 +1,116 @@
+"""The command line: outputs, and bad input as exit status 2 with one line and no traceback."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from jaxpix.cli import main
+
+
+def test_render_writes_png_and_json(tmp_path):
+    png, meta = tmp_path / "view.png", tmp_path / "meta.json"
+    rc = main(
+        [
+            "render",
+            "--street",
+            "brick",
+            "--leader",
+            "blue",
+            "--spacing",
+            "12",
+            "--position",
+            "3",
+            "--width",
+            "40",
+            "--height",
+            "30",
+            "-o",
+            str(png),
+            "--json",
+            str(meta),
+        ]
+    )
+    assert rc == 0
+    img = np.asarray(Image.open(png))
+    assert img.shape == (30, 40, 3) and img.std() > 5
+    data = json.loads(meta.read_text())
+    assert data["focal_px"] == pytest.approx(20.0)  # 40 px wide, 90 degrees
+    assert data["spacing_m"] == 12.0 and data["leader"]["name"] == "blue"
+    assert data["camera"]["width"] == 40 and data["camera"]["height"] == 30
+
+
+def test_render_background_only(tmp_path):
+    car, bg = tmp_path / "car.png", tmp_path / "bg.png"
+    common = ["--width", "32", "--height", "24", "--street", "7"]
+    assert main(["render", *common, "--spacing", "6", "-o", str(car)]) == 0
+    assert main(["render", *common, "--spacing", "none", "-o", str(bg)]) == 0
+    a, b = (np.asarray(Image.open(p)).astype(int) for p in (car, bg))
+    assert np.abs(a - b).sum() > 0  # the car is there in one and not the other
+
+
+def test_gallery(tmp_path):
+    rc = main(
+        [
+            "gallery",
+            "-o",
+            str(tmp_path),
+            "--streets",
+            "downtown,dusk",
+            "--colours",
+            "red,blue",
+            "--spacings",
+            "5,20",
+            "--width",
+            "24",
+            "--height",
+            "18",
+        ]
+    )
+    assert rc == 0
+    sheet = Image.open(tmp_path / "gallery.png")
+    assert sheet.width > 4 * 24 and sheet.height > 2 * 18
+    meta = json.loads((tmp_path / "gallery.json").read_text())
+    assert meta["streets"] == {"downtown": "train", "dusk": "held-out"}
+
+
+@pytest.mark.parametrize(
+    "args, words",
+    [
+        (["render", "--spacing", "0"], "spacing"),
+        (["render", "--spacing", "nan"], "spacing"),
+        (["render", "--street", "atlantis"], "unknown street"),
+        (["render", "--leader", "mauve"], "unknown leader colour"),
+        (["render", "--width", "0"], "width"),
+        (["render", "--fov", "180"], "fov"),
+        (
+            ["render", "-o", "/no/such/dir/view.png", "--width", "8", "--height", "8"],
+            "does not exist",
+        ),
+        (["gallery", "--colours", "none", "--width", "8", "--height", "8"], "colour"),
+    ],
+)
+def test_bad_input_exits_2(tmp_path, capsys, args, words):
+    assert main(args) == 2
+    err = capsys.readouterr().err.strip()
+    assert words in err and "\n" not in err and "Traceback" not in err
+
+
+def test_subprocess_exit_status_and_help():
+    bad = subprocess.run(
+        [sys.executable, "-m", "jaxpix.cli", "render", "--spacing", "-4"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert bad.returncode == 2
+    assert "Traceback" not in bad.stderr and bad.stderr.count("\n") == 1
+    usage = subprocess.run(
+        [sys.executable, "-m", "jaxpix.cli", "--help"], capture_output=True, text=True, timeout=300
+    )
+    assert usage.returncode == 0
+    for command in ("render", "gallery", "streets"):
+        assert command in usage.stdout
