@@ -53,7 +53,7 @@ def _time(fn, *args, repeats: int) -> float:
     return float(np.median(ts))
 
 
-def run(sizes=(64, 128), batch=256, repeats=5, mult=1.0) -> dict:
+def run(sizes=(64, 128), batch=256, repeats=5, mult=1.0, net_batch=32) -> dict:
     street, leader = jp.get_street("downtown"), jp.get_leader("red")
     render1 = jax.jit(jp.render)
     render_b = jax.jit(jax.vmap(jp.render, in_axes=(None, None, None, 0, 0)))
@@ -65,8 +65,10 @@ def run(sizes=(64, 128), batch=256, repeats=5, mult=1.0) -> dict:
         forward = jax.jit(net.apply)
         spacings = jnp.linspace(5.0, 40.0, batch)
         positions = jnp.linspace(0.0, 100.0, batch)
-        imgs1, imgsb = jnp.zeros((1, size, size, 3)), jnp.zeros((batch, size, size, 3))
-        s1, sb = jnp.full((1, 1, 1, 1), 10.0), jnp.full((batch, 1, 1, 1), 10.0)
+        # The network's batched pass uses its own (smaller) batch: per-frame cost is what is
+        # compared, and a full-width paper network at batch 256 takes minutes per pass here.
+        imgs1, imgsb = jnp.zeros((1, size, size, 3)), jnp.zeros((net_batch, size, size, 3))
+        s1, sb = jnp.full((1, 1, 1, 1), 10.0), jnp.full((net_batch, 1, 1, 1), 10.0)
         # alternate jaxpix and peer so that drift on a noisy machine hits both alike
         t_r1 = t_n1 = t_rb = t_nb = 0.0
         for _ in range(2):
@@ -86,9 +88,10 @@ def run(sizes=(64, 128), batch=256, repeats=5, mult=1.0) -> dict:
                 f"render_fps_batch{batch}": batch / t_rb,
                 "network_params": int(n_params),
                 "network_ms_per_frame_batch1": 1e3 * t_n1,
-                f"network_ms_per_frame_batch{batch}": 1e3 * t_nb / batch,
+                "network_batch": net_batch,
+                "network_ms_per_frame_batched": 1e3 * t_nb / net_batch,
                 "ratio_render_over_network_batch1": t_r1 / t_n1,
-                f"ratio_render_over_network_batch{batch}": t_rb / t_nb,
+                "ratio_render_over_network_batched": (t_rb / batch) / (t_nb / net_batch),
             }
         )
     return {
@@ -106,24 +109,26 @@ def main() -> None:
     parser.add_argument("--batch", type=int, default=256)
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--mult", type=float, default=1.0, help="network width multiplier")
+    parser.add_argument("--net-batch", type=int, default=32, help="network's batched pass")
     parser.add_argument("--json", help="write the results here too")
     args = parser.parse_args()
     sizes = tuple(int(s) for s in args.sizes.split(","))
-    out = run(sizes, args.batch, args.repeats, args.mult)
+    out = run(sizes, args.batch, args.repeats, args.mult, args.net_batch)
     b = args.batch
     print(f"# renderer vs paper network (width x{args.mult:g}); {out['machine']}; jax {out['jax']}")
+    nb = args.net_batch
     print(
-        f"| size | render fps (1) | render fps ({b}) | net ms (1) | net ms/frame ({b}) "
-        f"| render/net (1) | render/net ({b}) |"
+        f"| size | render fps, 1 frame/call | render fps, vmap {b} | network ms, batch 1 "
+        f"| network ms/frame, batch {nb} | render / network, batch 1 | render / network, batched |"
     )
     print("|---|---|---|---|---|---|---|")
     for r in out["results"]:
         print(
             f"| {r['size']}x{r['size']} | {r['render_fps_batch1']:.0f}"
             f" | {r[f'render_fps_batch{b}']:.0f}"
-            f" | {r['network_ms_per_frame_batch1']:.2f} | {r[f'network_ms_per_frame_batch{b}']:.2f}"
+            f" | {r['network_ms_per_frame_batch1']:.2f} | {r['network_ms_per_frame_batched']:.2f}"
             f" | {r['ratio_render_over_network_batch1']:.3f}"
-            f" | {r[f'ratio_render_over_network_batch{b}']:.3f} |"
+            f" | {r['ratio_render_over_network_batched']:.3f} |"
         )
     if args.json:
         with open(args.json, "w") as f:

@@ -1,0 +1,84 @@
+"""Static output feedback on pixels (the paper's Figs. 3 and 4), and the reference views.
+
+Gain convention. ``K`` is in throttle per unit *mean* pixel error, so it means the same at any
+resolution: the force error is ``u = force_max * mean(K * e)`` newtons, the mean over all
+H x W x 3 values. The paper's experiment used ``throttle = sum(e) / 50`` on 128 x 128 RGB
+images in [0, 1], that is ``K = 128 * 128 * 3 / 50 = 983.04`` (``PAPER_GAIN``) here.
+
+Error images:
+* plain (Fig. 3): ``e = ybar - y``;
+* generalized (Fig. 4): ``e = |y - y0| - |ybar - y0|`` with ``y0`` the background without the
+  car, whose sign no longer depends on whether the car is darker or brighter than the street
+  (the paper's 3x3 example).
+
+A reference supplies ``ybar`` (and ``y0``) from the current frame. ``OracleReference`` renders
+them exactly (the paper's Problem 1); a learned synthesizer (Problem 2) has the same call.
+"""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+from jaxtyping import Array, Float
+
+from jaxpix.camera import Camera
+from jaxpix.errors import JaxpixError, check_finite
+from jaxpix.renderer import render
+from jaxpix.scene import Leader, Street
+
+PAPER_GAIN = 128 * 128 * 3 / 50  # = 983.04: the paper's K = (1/50) 1 on 128 x 128 x 3
+CONTROLLERS = ("plain", "generalized")
+
+
+@struct.dataclass
+class Scene:
+    """What the follower's camera sees: camera (sizes static), street Omega and leader Theta."""
+
+    camera: Camera
+    street: Street
+    leader: Leader
+
+
+@struct.dataclass
+class OracleReference:
+    """The exact reference of Problem 1: ``ybar = I_Cam(sbar, Theta, Omega)`` and the
+    background ``y0``, both rendered at the camera's current position."""
+
+    def __call__(self, scene: Scene, y, sbar, position):
+        ybar = render(scene.camera, scene.street, scene.leader, sbar, position)
+        y0 = render(scene.camera, scene.street, None, None, position)
+        return ybar, y0
+
+
+@struct.dataclass
+class PixelController:
+    """``u = force_max * mean(K * e)``; ``gain`` is a scalar or an (H, W, 3) map (a leaf, so it
+    can be differentiated and vmapped); ``kind`` is ``"plain"`` or ``"generalized"`` (static)."""
+
+    gain: Float[Array, "..."] | float = PAPER_GAIN
+    kind: str = struct.field(pytree_node=False, default="plain")
+
+    def check(self, camera: Camera) -> PixelController:
+        if self.kind not in CONTROLLERS:
+            raise JaxpixError(
+                f"unknown controller {self.kind!r}; use one of {', '.join(CONTROLLERS)}"
+            )
+        shape = np.shape(self.gain)
+        if shape not in ((), camera.shape):
+            raise JaxpixError(
+                f"gain must be a scalar or an array of the image shape {camera.shape}, "
+                f"got shape {shape}"
+            )
+        check_finite("gain", self.gain, "give finite throttle per unit mean pixel error")
+        return self
+
+    def error(self, ybar, y, y0):
+        """The error image e."""
+        if self.kind == "plain":
+            return ybar - y
+        return jnp.abs(y - y0) - jnp.abs(ybar - y0)
+
+    def __call__(self, force_max, ybar, y, y0):
+        """Force error u (N)."""
+        return force_max * jnp.mean(self.gain * self.error(ybar, y, y0))
