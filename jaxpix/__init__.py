@@ -1,6 +1,9 @@
 """jaxpix: feedback control from pixels, as one differentiable JAX graph."""
 
 from jaxpix.camera import Camera
+from jaxpix.closedloop import SimConfig, Trajectory, simulate
+from jaxpix.control import PAPER_GAIN, LinearFeedback, OracleReference, PixelController, Scene
+from jaxpix.dynamics import CarFollowing
 from jaxpix.errors import JaxpixError
 from jaxpix.renderer import (
     composite,
@@ -28,11 +31,25 @@ from jaxpix.scene import (
     make_street,
     stack,
 )
+from jaxpix.stability import Summary, initial_grid, summarize, sweep
 
 __version__ = "0.1.0"
 
 __all__ = [
     "Camera",
+    "CarFollowing",
+    "LinearFeedback",
+    "OracleReference",
+    "PAPER_GAIN",
+    "PixelController",
+    "Scene",
+    "SimConfig",
+    "Summary",
+    "Trajectory",
+    "initial_grid",
+    "simulate",
+    "summarize",
+    "sweep",
     "HELDOUT_STREETS",
     "JaxpixError",
     "LEADER_COLOURS",

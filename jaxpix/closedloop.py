@@ -19,18 +19,18 @@ is exact reverse mode.
 from __future__ import annotations
 
 import dataclasses
+import functools
+import math
 
 import diffrax
 import jax
 import jax.numpy as jnp
-import optimistix as optx
 from flax import struct
 from jaxtyping import Array, Bool, Float
 
 from jaxpix.control import OracleReference, PixelController, Scene
 from jaxpix.dynamics import CarFollowing, check_state
 from jaxpix.errors import JaxpixError, concrete
-from jaxpix.renderer import render
 
 MODES = ("sampled", "continuous")
 BACKGROUNDS = ("moving", "frozen")
@@ -60,9 +60,9 @@ class SimConfig:
             raise JaxpixError(
                 f"unknown background {self.background!r}; use one of {', '.join(BACKGROUNDS)}"
             )
-        if not (self.fps > 0 and jnp.isfinite(self.fps)):
+        if not (self.fps > 0 and math.isfinite(self.fps)):
             raise JaxpixError(f"frame rate must be > 0 frames per second, got {self.fps!r}")
-        if not (self.duration > 0 and jnp.isfinite(self.duration)):
+        if not (self.duration > 0 and math.isfinite(self.duration)):
             raise JaxpixError(f"duration must be > 0 seconds, got {self.duration!r}")
         if not self.s_min > 0:
             raise JaxpixError(f"s_min must be > 0 metres, got {self.s_min!r}")
@@ -95,27 +95,26 @@ class Trajectory:
     t_collision: Float[Array, ""]
 
 
-def _measure(scene, dynamics, controller, reference, x, p0, config):
-    """Frame and control at state x: (u, y, ybar, y0)."""
+def _output(scene, dynamics, controller, reference, x, p0, config):
     p = x[3] if config.background == "moving" else p0
-    y = render(scene.camera, scene.street, scene.leader, dynamics.spacing(x), p)
-    ybar, y0 = reference(scene, y, dynamics.sbar, p)
-    return controller(dynamics.force_max, ybar, y, y0), y, ybar, y0
-
-
-def control_at(scene, dynamics, controller, x, *, reference=None, position0=0.0, config=None):
-    """The controller's force error (N) at state ``x``, and the images it used:
-    ``(u, y, ybar, y0)``."""
-    reference = OracleReference() if reference is None else reference
-    config = SimConfig() if config is None else config
-    return _measure(scene, dynamics, controller, reference, x, position0, config)
+    return controller.output(scene, dynamics, reference, x, p)
 
 
 def _collision_event(dynamics, s_min):
+    # A boolean event: the solve stops at the end of the step where the spacing first drops
+    # below s_min, and the crossing is interpolated within that step (a root finder here
+    # breaks reverse mode through the event's implicit differentiation).
     def cond(t, y, args, **kwargs):
-        return dynamics.spacing(y) - s_min
+        return dynamics.spacing(y) < s_min
 
-    return diffrax.Event(cond, root_finder=optx.Newton(rtol=1e-6, atol=1e-6))
+    return diffrax.Event(cond)
+
+
+def _interpolate_hit(dynamics, s_min, t_a, x_a, t_b, x_b):
+    """Time and state where the spacing crosses s_min between (t_a, x_a) and (t_b, x_b)."""
+    s_a, s_b = dynamics.spacing(x_a), dynamics.spacing(x_b)
+    theta = jnp.clip((s_a - s_min) / jnp.where(s_a > s_b, s_a - s_b, 1.0), 0.0, 1.0)
+    return t_a + theta * (t_b - t_a), x_a + theta * (x_b - x_a)
 
 
 def _simulate_sampled(scene, dynamics, controller, reference, x0, config):
@@ -128,7 +127,7 @@ def _simulate_sampled(scene, dynamics, controller, reference, x0, config):
     @jax.checkpoint
     def frame(carry, k):
         x, alive, t_hit = carry
-        u, *_ = _measure(scene, dynamics, controller, reference, x, p0, config)
+        u = _output(scene, dynamics, controller, reference, x, p0, config)
         u = jnp.where(alive, u, 0.0)
         t0 = k * dt
         sol = diffrax.diffeqsolve(
@@ -141,16 +140,20 @@ def _simulate_sampled(scene, dynamics, controller, reference, x0, config):
             args=u,
             event=event,
             max_steps=config.substeps + 8,
+            saveat=diffrax.SaveAt(t0=True, t1=True),
         )
         hit = alive & sol.event_mask
-        x_next = jnp.where(alive, sol.ys[-1], x)
-        t_hit = jnp.where(hit, sol.ts[-1], t_hit)
+        t_c, x_c = _interpolate_hit(
+            dynamics, config.s_min, sol.ts[0], sol.ys[0], sol.ts[-1], sol.ys[-1]
+        )
+        x_next = jnp.where(hit, x_c, jnp.where(alive, sol.ys[-1], x))
+        t_hit = jnp.where(hit, t_c, t_hit)
         return (x_next, alive & ~hit, t_hit), (x_next, u)
 
     init = (x0, jnp.asarray(True), jnp.asarray(jnp.inf, x0.dtype))
     (x_end, alive, t_hit), (xs, us) = jax.lax.scan(frame, init, jnp.arange(n, dtype=x0.dtype))
     xs = jnp.concatenate([x0[None], xs])
-    u_last, *_ = _measure(scene, dynamics, controller, reference, x_end, p0, config)
+    u_last = _output(scene, dynamics, controller, reference, x_end, p0, config)
     us = jnp.concatenate([us, jnp.where(alive, u_last, 0.0)[None]])
     return xs, us, ~alive, t_hit
 
@@ -160,7 +163,7 @@ def _simulate_continuous(scene, dynamics, controller, reference, x0, config):
     p0 = x0[3]
 
     def vf(t, x, args):
-        u, *_ = _measure(scene, dynamics, controller, reference, x, p0, config)
+        u = _output(scene, dynamics, controller, reference, x, p0, config)
         return dynamics.vector_field(x, u)
 
     ts = jnp.arange(n + 1, dtype=x0.dtype) * dt
@@ -176,15 +179,19 @@ def _simulate_continuous(scene, dynamics, controller, reference, x0, config):
         event=_collision_event(dynamics, config.s_min),
         max_steps=n * config.substeps + 16,
     )
-    frames, (t_end, _) = sol.ys[0], (sol.ts[1][-1], sol.ys[1][-1])
+    frames, t_end, x_end = sol.ys[0], sol.ts[1][-1], sol.ys[1][-1]
     hit = jnp.asarray(sol.event_mask)
-    # After a terminating event diffrax fills the remaining saves with inf: hold the last state.
+    # After a terminating event diffrax fills the remaining saves with inf: hold the state at
+    # the crossing, interpolated between the last saved frame and the end of the solve.
+    # (a frame saved at the very step that crossed is past the collision too)
     finite = jnp.all(jnp.isfinite(frames), axis=-1)
+    finite = finite & (jnp.where(finite, dynamics.spacing(frames), 0.0) >= config.s_min)
     last = jnp.max(jnp.where(finite, jnp.arange(n + 1), 0))
-    xs = jnp.where(finite[:, None], frames, sol.ys[1][-1])
-    us = jax.vmap(lambda x: _measure(scene, dynamics, controller, reference, x, p0, config)[0])(xs)
-    us = jnp.where(jnp.arange(n + 1) > last, 0.0, us)
-    return xs, us, hit, jnp.where(hit, t_end, jnp.inf)
+    t_c, x_c = _interpolate_hit(dynamics, config.s_min, ts[last], frames[last], t_end, x_end)
+    xs = jnp.where(finite[:, None], frames, x_c)
+    us = jax.vmap(lambda x: _output(scene, dynamics, controller, reference, x, p0, config))(xs)
+    us = jnp.where(finite, us, 0.0)
+    return xs, us, hit, jnp.where(hit, t_c, jnp.inf)
 
 
 def simulate(
@@ -194,17 +201,26 @@ def simulate(
     x0: Float[Array, "4"],
     *,
     reference=None,
-    config: SimConfig = SimConfig(),
+    config: SimConfig | None = None,
 ) -> Trajectory:
     """Run the closed loop from the error state ``x0 = (x1, x2, x3, p)`` (build it with
     ``dynamics.state(spacing, leader_speed, follower_speed, position)``).
 
     ``reference`` maps ``(scene, y, sbar, position)`` to ``(ybar, y0)``; the default is
-    ``OracleReference()`` (Problem 1). Jittable with ``config`` static; vmappable over ``x0``,
-    ``scene`` leaves, ``dynamics`` leaves and the controller's gain; differentiable.
+    ``OracleReference()`` (Problem 1). Concrete inputs are checked here, then the run is one
+    jitted program (``config`` static). Under an outer ``jit``/``vmap``/``grad`` the checks
+    are skipped and the run inlines; it vmaps over ``x0``, scene and dynamics leaves and the
+    controller's gain, and is differentiable.
     """
     reference = OracleReference() if reference is None else reference
-    _check(scene, dynamics, controller, x0, config)
+    config = SimConfig() if config is None else config
+    check_inputs(scene, dynamics, controller, x0, config)
+    return _run(scene, dynamics, controller, x0, reference, config)
+
+
+@functools.partial(jax.jit, static_argnames="config")
+def _run(scene, dynamics, controller, x0, reference, config):
+    x0 = jnp.asarray(x0, jnp.result_type(x0, jnp.float32))
     if config.mode == "sampled":
         xs, us, collided, t_hit = _simulate_sampled(
             scene, dynamics, controller, reference, x0, config
@@ -226,7 +242,7 @@ def simulate(
     )
 
 
-def _check(scene, dynamics, controller, x0, config):
+def check_inputs(scene, dynamics, controller, x0, config):
     if not isinstance(config, SimConfig):
         raise JaxpixError(f"config must be a SimConfig, got {type(config).__name__}")
     scene.camera.check()

@@ -82,3 +82,32 @@ class PixelController:
     def __call__(self, force_max, ybar, y, y0):
         """Force error u (N)."""
         return force_max * jnp.mean(self.gain * self.error(ybar, y, y0))
+
+    def output(self, scene: Scene, dynamics, reference, x, position):
+        """Force error (N) at error state ``x``, the camera at ``position``: render, reference,
+        error image, gain."""
+        y = render(scene.camera, scene.street, scene.leader, dynamics.spacing(x), position)
+        ybar, y0 = reference(scene, y, dynamics.sbar, position)
+        return self(dynamics.force_max, ybar, y, y0)
+
+
+@struct.dataclass
+class LinearFeedback:
+    """``u = -gain . (x1, x2, x3)`` (N): the camera replaced by a linear measurement of the
+    state, for checking the integration against linear-systems references."""
+
+    gain: Float[Array, "3"] = (0.0, -500.0, 1000.0)
+
+    def __post_init__(self):
+        if isinstance(self.gain, tuple | list):
+            object.__setattr__(self, "gain", jnp.asarray(self.gain, jnp.float32))
+
+    def check(self, camera: Camera) -> LinearFeedback:
+        if np.shape(self.gain) != (3,):
+            raise JaxpixError(
+                f"linear feedback gain must have 3 entries, got {np.shape(self.gain)}"
+            )
+        return self
+
+    def output(self, scene, dynamics, reference, x, position):
+        return -jnp.dot(self.gain, x[:3])

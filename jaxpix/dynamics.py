@@ -80,7 +80,7 @@ class CarFollowing:
                 -(self.alpha2 / self.m2) * x3 + ua / self.m2,
                 self.vbar - x3,
             ]
-        )
+        ).astype(x.dtype)
 
     # -- physical quantities ------------------------------------------------------------------
     def spacing(self, x):
@@ -97,7 +97,7 @@ class CarFollowing:
         return jnp.stack(
             jnp.broadcast_arrays(
                 *(
-                    jnp.asarray(a, jnp.float32)
+                    jnp.asarray(a, dtype=float)  # float32, or float64 under x64
                     for a in (
                         self.vbar - leader_speed,
                         self.sbar - spacing,

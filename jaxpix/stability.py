@@ -1,0 +1,155 @@
+"""Closed-loop performance figures and batched sweeps over initial conditions.
+
+``summarize`` turns one trajectory into the numbers a control engineer reads (steady-state
+error, overshoot, settling time, empirical ultimate bound); ``sweep`` runs a grid of initial
+conditions as one vmapped, jitted program sharded over every device (``jax.devices()``), in
+chunks with a progress bar.
+"""
+
+from __future__ import annotations
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+from jax.sharding import Mesh, NamedSharding, PartitionSpec
+from jaxtyping import Array, Bool, Float
+from tqdm.auto import tqdm
+
+from jaxpix.closedloop import SimConfig, Trajectory, check_inputs, simulate
+from jaxpix.errors import JaxpixError
+
+
+@struct.dataclass
+class Summary:
+    """Figures of one run (metres and seconds). ``settling_time_s`` is ``inf`` when the spacing
+    never stays within ``band`` of its final value; the tail is the last ``tail`` fraction of the
+    horizon."""
+
+    steady_state_error_m: Float[Array, ""]  # mean spacing over the tail minus sbar
+    overshoot_m: Float[Array, ""]  # excursion past sbar, away from the start
+    settling_time_s: Float[Array, ""]
+    ultimate_bound_m: Float[Array, ""]  # sup |x2| over the tail
+    ultimate_bound_state: Float[Array, ""]  # sup ||(x2, x3)|| over the tail
+    collided: Bool[Array, ""]
+    t_collision: Float[Array, ""]
+
+
+def summarize(traj: Trajectory, sbar, *, tail: float = 0.25, band: float = 0.5) -> Summary:
+    """Figures of a trajectory (jittable and vmappable)."""
+    n = traj.t.shape[-1]
+    k0 = min(n - 1, int(math.floor((1.0 - tail) * (n - 1))))
+    s, x2, x3 = traj.spacing, traj.x[..., 1], traj.x[..., 2]
+    final = jnp.mean(s[k0:])
+    start = s[0]
+    past = jnp.where(start < sbar, s - sbar, jnp.where(start > sbar, sbar - s, jnp.abs(s - sbar)))
+    outside = jnp.abs(s - final) > band
+    # last frame outside the band; settled from the next frame on
+    last_out = jnp.max(jnp.where(outside, jnp.arange(n), -1))
+    settle = jnp.where(last_out < n - 1, traj.t[jnp.minimum(last_out + 1, n - 1)], jnp.inf)
+    settle = jnp.where(traj.collided, jnp.inf, settle)
+    return Summary(
+        steady_state_error_m=final - sbar,
+        overshoot_m=jnp.maximum(jnp.max(past), 0.0),
+        settling_time_s=settle,
+        ultimate_bound_m=jnp.max(jnp.abs(x2[k0:])),
+        ultimate_bound_state=jnp.max(jnp.sqrt(x2[k0:] ** 2 + x3[k0:] ** 2)),
+        collided=traj.collided,
+        t_collision=traj.t_collision,
+    )
+
+
+def summary_dict(summary: Summary) -> dict:
+    """JSON-ready: floats, with ``None`` for infinities (no settling, no collision)."""
+    out = {}
+    for name in summary.__dataclass_fields__:
+        v = np.asarray(getattr(summary, name))
+        if v.dtype == bool:
+            out[name] = v.tolist()
+        else:
+            out[name] = np.where(np.isfinite(v), v, np.nan).tolist()
+            out[name] = _nan_to_none(out[name])
+    return out
+
+
+def _nan_to_none(v):
+    if isinstance(v, list):
+        return [_nan_to_none(a) for a in v]
+    return None if (isinstance(v, float) and math.isnan(v)) else v
+
+
+def initial_grid(dynamics, x2_range, x3_range, grid=(21, 21), x1=0.0, position=0.0):
+    """(N, 4) initial error states on an x2 x x3 grid (x2 varies fastest along rows)."""
+    n2, n3 = grid
+    if n2 < 1 or n3 < 1:
+        raise JaxpixError(f"grid must be at least 1x1, got {n2}x{n3}")
+    x2 = np.linspace(*x2_range, n2)
+    x3 = np.linspace(*x3_range, n3)
+    g2, g3 = np.meshgrid(x2, x3, indexing="ij")
+    x0 = np.stack(
+        [np.full(g2.size, x1), g2.ravel(), g3.ravel(), np.full(g2.size, position)], axis=-1
+    )
+    sbar = float(dynamics.sbar)
+    if (sbar - x0[:, 1] <= 0).any():
+        raise JaxpixError(
+            f"x2 range {x2_range} reaches spacings <= 0 at sbar = {sbar:g} m; keep x2 < sbar"
+        )
+    return x0.astype(np.float32)
+
+
+def sweep(
+    scene,
+    dynamics,
+    controller,
+    x0s,
+    *,
+    reference=None,
+    config: SimConfig | None = None,
+    chunk: int = 64,
+    tail: float = 0.25,
+    band: float = 0.5,
+    progress: bool = True,
+) -> Summary:
+    """Summaries of closed-loop runs from each row of ``x0s`` (N, 4), batched with vmap and
+    sharded over all devices along the batch. ``chunk`` runs per device per call (the progress
+    bar advances per call); N need not divide by the device count (the last call is padded)."""
+    config = SimConfig() if config is None else config
+    x0s = np.asarray(x0s, np.float32)
+    if x0s.ndim != 2 or x0s.shape[1] != 4:
+        raise JaxpixError(f"x0s must have shape (N, 4), got {x0s.shape}")
+    devices = jax.devices()
+    mesh = Mesh(np.asarray(devices), ("ic",))
+    sharding = NamedSharding(mesh, PartitionSpec("ic"))
+    per_call = chunk * len(devices)
+
+    def one(x0):
+        traj = simulate(scene, dynamics, controller, x0, reference=reference, config=config)
+        return summarize(traj, dynamics.sbar, tail=tail, band=band)
+
+    run = jax.jit(jax.vmap(one), in_shardings=(sharding,))
+    # validate once on concrete values, before tracing (tracers skip the checks)
+    check_inputs(scene, dynamics, controller, x0s[0], config)
+    s = np.asarray(dynamics.sbar)
+    if (s - x0s[:, 1] <= config.s_min).any():
+        raise JaxpixError(f"every initial spacing must exceed s_min = {config.s_min:g} m")
+    n = x0s.shape[0]
+    pieces = []
+    bar = tqdm(total=n, desc="sweep", unit="run", disable=not progress)
+    for start in range(0, n, per_call):
+        part = x0s[start : start + per_call]
+        pad = per_call - part.shape[0]
+        if pad:
+            part = np.concatenate([part, np.repeat(part[-1:], pad, axis=0)])
+        arr = jax.make_array_from_callback(part.shape, sharding, lambda idx, a=part: a[idx])
+        out = run(arr)
+        if jax.process_count() > 1:
+            from jax.experimental import multihost_utils
+
+            out = multihost_utils.process_allgather(out, tiled=True)
+        out = jax.tree_util.tree_map(lambda a, k=per_call - pad: np.asarray(a)[:k], out)
+        pieces.append(out)
+        bar.update(per_call - pad)
+    bar.close()
+    return jax.tree_util.tree_map(lambda *a: np.concatenate(a), *pieces)

@@ -1,0 +1,237 @@
+"""The closed loop: independent checks of the integration, collisions, batching, gradients."""
+
+import os
+import subprocess
+import sys
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+import scipy.integrate
+import scipy.linalg
+
+import jaxpix as jp
+from jaxpix.closedloop import SimConfig, simulate
+from jaxpix.control import PAPER_GAIN, LinearFeedback, OracleReference, PixelController, Scene
+from jaxpix.dynamics import CarFollowing
+from jaxpix.stability import initial_grid, summarize, sweep
+
+CAM = jp.Camera(width=24, height=18)
+SCENE = Scene(CAM, jp.get_street("downtown"), jp.get_leader("red"))
+sim = simulate  # checks its inputs, then runs one jitted program
+
+
+def _linear_reference(dyn, k, x0, ts, sampled):
+    a, b = (np.asarray(m, np.float64) for m in dyn.linear_matrices())
+    k = np.asarray(k, np.float64)
+    if sampled:  # zero-order hold, exact: x+ = e^{A dt} x + int_0^dt e^{As} ds B u
+        dt = ts[1] - ts[0]
+        m = scipy.linalg.expm(np.block([[a, b[:, None]], [np.zeros((1, 4))]]) * dt)
+        phi, gam = m[:3, :3], m[:3, 3]
+        xs = [x0]
+        for _ in ts[1:]:
+            xs.append(phi @ xs[-1] + gam * (-k @ xs[-1]))
+        return np.array(xs)
+    sol = scipy.integrate.solve_ivp(
+        lambda t, x: a @ x + b * (-k @ x), (ts[0], ts[-1]), x0, t_eval=ts, rtol=1e-12, atol=1e-12
+    )
+    return sol.y.T
+
+
+@pytest.mark.parametrize("mode", ["sampled", "continuous"])
+def test_linear_feedback_matches_scipy(mode):
+    with jax.enable_x64(True):
+        dyn = CarFollowing(feedforward=True, force_max=1e9)  # linear: no saturation
+        k = jnp.array([0.0, -300.0, 900.0], jnp.float64)
+        x0 = jnp.array([2.0, -4.0, 1.5, 0.0], jnp.float64)
+        cfg = SimConfig(duration=6.0, fps=10.0, mode=mode, substeps=4)
+        traj = sim(SCENE, dyn, LinearFeedback(k), x0, config=cfg)
+        want = _linear_reference(dyn, k, np.asarray(x0[:3]), np.asarray(traj.t), mode == "sampled")
+        np.testing.assert_allclose(np.asarray(traj.x[:, :3]), want, atol=1e-6, rtol=0)
+        assert not bool(traj.collided)
+
+
+def test_generalized_loop_regulates_spacing_for_any_colour():
+    dyn = CarFollowing(sbar=14.0, feedforward=True)
+    x0 = dyn.state(10.0, dyn.vbar, dyn.vbar)  # both cruising, 4 m too close
+    ctrl = PixelController(PAPER_GAIN, "generalized")
+    for colour in ("red", "white", "black"):
+        scene = Scene(CAM, SCENE.street, jp.get_leader(colour))
+        traj = sim(scene, dyn, ctrl, x0, config=SimConfig(15.0, 10.0))
+        s = np.asarray(traj.spacing)
+        assert np.isfinite(s).all() and not bool(traj.collided)
+        assert abs(s[-1] - 14.0) < abs(s[0] - 14.0) / 2, (colour, s[::10])  # towards sbar
+        assert np.asarray(traj.u)[0] > 0  # too close: positive force error (brake)
+
+
+def test_plain_error_sign_depends_on_colour_generalized_does_not():
+    """The paper's 3x3 example, on rendered images: with the car too close (x2 > 0) the plain
+    error's sum has opposite signs for a dark and a bright car; the generalized one does not."""
+    dyn = CarFollowing(sbar=14.0)
+    x = dyn.state(10.0)
+    signs = {}
+    for kind in ("plain", "generalized"):
+        ctrl = PixelController(1.0, kind)
+        out = jax.jit(lambda sc, c=ctrl: c.output(sc, dyn, OracleReference(), x, 0.0))
+        for colour in ("black", "white"):
+            u = out(Scene(CAM, SCENE.street, jp.get_leader(colour)))
+            signs[colour, kind] = np.sign(float(u))
+    assert signs["black", "plain"] == -signs["white", "plain"]
+    assert signs["black", "generalized"] == signs["white", "generalized"] == 1.0
+
+
+def test_pure_pixel_control_leaves_offset_that_feedforward_removes():
+    ends = {}
+    for ff in (False, True):
+        dyn = CarFollowing(sbar=12.0, feedforward=ff)
+        x0 = dyn.state(12.0, dyn.vbar, dyn.vbar)
+        traj = sim(
+            SCENE, dyn, PixelController(PAPER_GAIN, "generalized"), x0, config=SimConfig(20.0, 10.0)
+        )
+        ends[ff] = float(traj.spacing[-1]) - 12.0
+    # without the steady-state force the follower needs a standing error to keep up: it drops back
+    assert ends[False] > 0.2 and abs(ends[True]) < 0.05
+
+
+@pytest.mark.parametrize("mode", ["sampled", "continuous"])
+def test_collision_ends_the_run(mode):
+    dyn = CarFollowing(sbar=10.0)
+    x0 = dyn.state(6.0, 0.0, 15.0)  # closing at 15 m/s, no control
+    cfg = SimConfig(duration=3.0, fps=10.0, mode=mode)
+    traj = sim(SCENE, dyn, PixelController(0.0), x0, config=cfg)
+    assert bool(traj.collided)
+    t_c = float(traj.t_collision)
+    assert 0.2 < t_c < 0.6  # about 5 m at 15 m/s, slowed by drag
+    s = np.asarray(traj.spacing)
+    assert np.isfinite(np.asarray(traj.x)).all() and np.isfinite(np.asarray(traj.u)).all()
+    after = np.asarray(traj.t) > t_c + 1e-6
+    assert abs(s[after][0] - cfg.s_min) < 0.05 and np.all(s[after] == s[after][0])
+
+
+def test_vmap_over_initial_states_equals_loop():
+    dyn = CarFollowing(sbar=12.0)
+    x0s = jnp.stack([dyn.state(s, 10.0, 11.0) for s in (9.0, 12.0, 16.0)])
+    cfg = SimConfig(duration=3.0, fps=10.0)
+    ctrl = PixelController(PAPER_GAIN, "generalized")
+    batch = jax.jit(jax.vmap(lambda x: simulate(SCENE, dyn, ctrl, x, config=cfg)))(x0s)
+    for i in range(3):
+        one = sim(SCENE, dyn, ctrl, x0s[i], config=cfg)
+        np.testing.assert_allclose(batch.x[i], one.x, atol=1e-4)
+
+
+def _cost(gain, kind="plain"):
+    dyn = CarFollowing(sbar=12.0, feedforward=True)
+    x0 = dyn.state(9.0, dyn.vbar, dyn.vbar)
+    traj = simulate(SCENE, dyn, PixelController(gain, kind), x0, config=SimConfig(3.0, 10.0))
+    return jnp.mean(traj.x[:, 1] ** 2 + traj.x[:, 2] ** 2)
+
+
+def test_gradient_wrt_scalar_gain_matches_finite_differences():
+    with jax.enable_x64(True):
+        k = jnp.float64(PAPER_GAIN)
+        g = float(jax.jit(jax.grad(_cost))(k))
+        cost = jax.jit(_cost)
+        h = 1.0
+        fd = float((cost(k + h) - cost(k - h)) / (2 * h))
+        assert np.isfinite(g) and abs(fd) > 0
+        assert abs(g - fd) <= 0.05 * abs(fd)
+
+
+def test_gradient_wrt_pixel_gain_map_matches_finite_differences():
+    with jax.enable_x64(True):
+        k = jnp.full(CAM.shape, PAPER_GAIN, jnp.float64)
+        direction = jax.random.uniform(jax.random.key(0), CAM.shape, jnp.float64)
+        g = jax.jit(jax.grad(_cost))(k)
+        assert g.shape == CAM.shape and bool(jnp.all(jnp.isfinite(g)))
+        cost = jax.jit(_cost)
+        h = 2.0
+        fd = float((cost(k + h * direction) - cost(k - h * direction)) / (2 * h))
+        dd = float(jnp.sum(g * direction))
+        assert abs(dd - fd) <= 0.05 * abs(fd), (dd, fd)
+
+
+def test_sweep_summaries():
+    dyn = CarFollowing(sbar=12.0)
+    x0s = initial_grid(dyn, (-3.0, 3.0), (-1.0, 1.0), (3, 2), x1=0.0)
+    cfg = SimConfig(duration=3.0, fps=10.0)
+    out = sweep(
+        SCENE,
+        dyn,
+        PixelController(PAPER_GAIN, "generalized"),
+        x0s,
+        config=cfg,
+        chunk=4,
+        progress=False,
+    )
+    assert out.ultimate_bound_m.shape == (6,)
+    one = summarize(
+        sim(
+            SCENE, dyn, PixelController(PAPER_GAIN, "generalized"), jnp.asarray(x0s[4]), config=cfg
+        ),
+        12.0,
+    )
+    np.testing.assert_allclose(out.ultimate_bound_m[4], one.ultimate_bound_m, atol=1e-4)
+
+
+@pytest.mark.parametrize(
+    "make, match",
+    [
+        (lambda: CarFollowing(m2=-1.0).check(), "m2"),
+        (lambda: CarFollowing(alpha1=0.0).check(), "alpha1"),
+        (lambda: CarFollowing(sbar=0.0).check(), "sbar"),
+        (
+            lambda: sim(SCENE, CarFollowing(), PixelController(), jnp.array([0, 0, jnp.nan, 0.0])),
+            "finite",
+        ),
+        (
+            lambda: sim(SCENE, CarFollowing(), PixelController(jnp.ones((3, 3, 3))), jnp.zeros(4)),
+            "gain",
+        ),
+        (
+            lambda: sim(SCENE, CarFollowing(), PixelController(kind="fuzzy"), jnp.zeros(4)),
+            "controller",
+        ),
+        (lambda: SimConfig(mode="euler"), "mode"),
+        (lambda: SimConfig(fps=0.0), "frame rate"),
+        (lambda: SimConfig(background="wavy"), "background"),
+        (lambda: sim(SCENE, CarFollowing(), PixelController(), jnp.zeros(3)), "last axis of 4"),
+    ],
+)
+def test_bad_input(make, match):
+    with pytest.raises(jp.JaxpixError, match=match) as info:
+        make()
+    assert "\n" not in str(info.value)
+
+
+_SHARDED = """
+import jax, numpy as np, jax.numpy as jnp
+import jaxpix as jp
+from jaxpix.closedloop import SimConfig, simulate
+from jaxpix.control import PAPER_GAIN, PixelController, Scene
+from jaxpix.dynamics import CarFollowing
+from jaxpix.stability import initial_grid, summarize, sweep
+assert len(jax.devices()) == 4, jax.devices()
+scene = Scene(jp.Camera(width=16, height=12), jp.get_street("suburb"), jp.get_leader("blue"))
+dyn = CarFollowing(sbar=12.0)
+ctrl = PixelController(PAPER_GAIN, "generalized")
+cfg = SimConfig(duration=2.0, fps=10.0)
+x0s = initial_grid(dyn, (-3.0, 3.0), (-1.0, 1.0), (5, 1))  # 5 runs: not a multiple of 4
+sharded = sweep(scene, dyn, ctrl, x0s, config=cfg, chunk=1, progress=False)
+single = jax.jit(jax.vmap(lambda x: summarize(simulate(scene, dyn, ctrl, x, config=cfg), 12.0)),
+                 device=jax.devices()[0])(jnp.asarray(x0s))
+for name in ("ultimate_bound_m", "steady_state_error_m", "overshoot_m"):
+    np.testing.assert_allclose(getattr(sharded, name), np.asarray(getattr(single, name)), atol=1e-5)
+print("sharded ok", sharded.ultimate_bound_m.shape)
+"""
+
+
+def test_sweep_sharded_over_four_devices_equals_single_device():
+    env = dict(
+        os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=4", JAX_PLATFORMS="cpu"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", _SHARDED], env=env, capture_output=True, text=True, timeout=600
+    )
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert "sharded ok (5,)" in out.stdout
