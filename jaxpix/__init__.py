@@ -7,6 +7,7 @@ from jaxpix.dynamics import CarFollowing
 from jaxpix.errors import JaxpixError
 from jaxpix.renderer import (
     composite,
+    draw_leader,
     leader_coverage,
     quad_coverage,
     render,
@@ -63,6 +64,7 @@ __all__ = [
     "TRAIN_COLOURS",
     "TRAIN_STREETS",
     "composite",
+    "draw_leader",
     "get_leader",
     "get_street",
     "leader_coverage",

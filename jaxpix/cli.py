@@ -117,6 +117,89 @@ def _cmd_gallery(args) -> int:
     return 0
 
 
+def _loop_settings(args) -> dict:
+    return dict(
+        sbar=args.sbar,
+        duration=args.duration,
+        fps=args.fps,
+        mode=args.mode,
+        background=args.background,
+        controller=args.controller,
+        gain=args.gain,
+        street=args.street,
+        leader=args.leader,
+        width=args.width,
+        height=args.height,
+        feedforward=args.feedforward,
+    )
+
+
+def _cmd_simulate(args) -> int:
+    from analysis.runs import simulate_run
+
+    summary = simulate_run(
+        args.output, s0=args.s0, v1_0=args.v1, v2_0=args.v2, **_loop_settings(args)
+    )
+    keys = (
+        "steady_state_error_m",
+        "overshoot_m",
+        "settling_time_s",
+        "ultimate_bound_m",
+        "collided",
+    )
+    print(" ".join(f"{k}={summary[k]}" for k in keys))
+    print(f"wrote {args.output}/trajectory.csv, trajectory.png, summary.json")
+    return 0
+
+
+def _cmd_sweep(args) -> int:
+    from analysis.runs import sweep_run
+
+    agg = sweep_run(
+        args.output,
+        grid=args.grid,
+        x2_range=tuple(args.x2_range),
+        x3_range=tuple(args.x3_range),
+        x1=args.x1,
+        chunk=args.chunk,
+        **_loop_settings(args),
+    )
+    print(" ".join(f"{k}={v}" for k, v in agg.items()))
+    print(f"wrote {args.output}/sweep.json, sweep.png")
+    return 0
+
+
+def _grid(text: str) -> tuple[int, int]:
+    try:
+        a, b = text.lower().split("x")
+        return int(a), int(b)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"grid must look like 21x21, got {text!r}") from None
+
+
+def _add_loop(p: argparse.ArgumentParser, *, sbar, duration, fps, controller) -> None:
+    from jaxpix.control import PAPER_GAIN
+
+    p.add_argument("--sbar", type=float, default=sbar, help=f"desired spacing, m ({sbar:g})")
+    p.add_argument("--duration", type=float, default=duration, help=f"seconds ({duration:g})")
+    p.add_argument("--fps", type=float, default=fps, help=f"camera frames per second ({fps:g})")
+    p.add_argument("--mode", default="sampled", help="sampled (default) or continuous")
+    p.add_argument("--background", default="moving", help="moving (default) or frozen")
+    p.add_argument("--controller", default=controller, help=f"plain or generalized ({controller})")
+    p.add_argument(
+        "--gain",
+        type=float,
+        default=PAPER_GAIN,
+        help=f"K, throttle per unit mean pixel error (paper: {PAPER_GAIN:g})",
+    )
+    p.add_argument("--feedforward", action="store_true", help="feed the steady force forward")
+    p.add_argument("--street", default="downtown", help="preset name or integer seed")
+    p.add_argument("--leader", default="red", help="leader colour name")
+    p.add_argument("-o", "--output", default="out", help="output directory")
+    p.add_argument("--width", type=int, default=64, help="camera pixels (64)")
+    p.add_argument("--height", type=int, default=64, help="camera pixels (64)")
+
+
 def _cmd_streets(args) -> int:
     from jaxpix.scene import HELDOUT_STREETS, LEADER_COLOURS, STREETS, TRAIN_STREETS
 
@@ -154,6 +237,22 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--position", type=float, default=0.0, help="metres travelled")
     _add_camera(p, 96, 72)
     p.set_defaults(run=_cmd_gallery)
+
+    p = sub.add_parser("simulate", help="one closed-loop run: CSV, plot, summary.json")
+    _add_loop(p, sbar=20.0, duration=60.0, fps=40.0, controller="plain")
+    p.add_argument("--s0", type=float, default=10.0, help="initial spacing, m (10)")
+    p.add_argument("--v1", type=float, default=0.0, help="initial leader speed, m/s (0)")
+    p.add_argument("--v2", type=float, default=0.0, help="initial follower speed, m/s (0)")
+    p.set_defaults(run=_cmd_simulate)
+
+    p = sub.add_parser("sweep", help="grid of initial conditions: sweep.json, heatmap")
+    _add_loop(p, sbar=20.0, duration=20.0, fps=20.0, controller="generalized")
+    p.add_argument("--grid", type=_grid, default=(21, 21), help="N2xN3 (21x21)")
+    p.add_argument("--x2-range", type=float, nargs=2, default=[-8.0, 8.0], metavar=("A", "B"))
+    p.add_argument("--x3-range", type=float, nargs=2, default=[-4.0, 4.0], metavar=("C", "D"))
+    p.add_argument("--x1", type=float, default=0.0, help="initial leader speed error, m/s")
+    p.add_argument("--chunk", type=int, default=64, help="runs per device per call")
+    p.set_defaults(run=_cmd_sweep)
 
     p = sub.add_parser("streets", help="list the street presets and leader colours")
     p.set_defaults(run=_cmd_streets)

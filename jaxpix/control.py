@@ -24,7 +24,7 @@ from jaxtyping import Array, Float
 
 from jaxpix.camera import Camera
 from jaxpix.errors import JaxpixError, check_finite
-from jaxpix.renderer import render
+from jaxpix.renderer import draw_leader, render_background
 from jaxpix.scene import Leader, Street
 
 PAPER_GAIN = 128 * 128 * 3 / 50  # = 983.04: the paper's K = (1/50) 1 on 128 x 128 x 3
@@ -43,12 +43,23 @@ class Scene:
 @struct.dataclass
 class OracleReference:
     """The exact reference of Problem 1: ``ybar = I_Cam(sbar, Theta, Omega)`` and the
-    background ``y0``, both rendered at the camera's current position."""
+    background ``y0``, both rendered at the camera's current position.
+
+    A reference has ``__call__(scene, y, sbar, position) -> (ybar, y0)`` (from the frame
+    alone, as a learned synthesizer works) and ``observe(scene, spacing, sbar, position) ->
+    (y, ybar, y0)`` (the frame and both references; here one background render serves all
+    three)."""
 
     def __call__(self, scene: Scene, y, sbar, position):
-        ybar = render(scene.camera, scene.street, scene.leader, sbar, position)
-        y0 = render(scene.camera, scene.street, None, None, position)
+        y0 = render_background(scene.camera, scene.street, position)
+        ybar, _ = draw_leader(scene.camera, scene.leader, sbar, y0)
         return ybar, y0
+
+    def observe(self, scene: Scene, spacing, sbar, position):
+        y0 = render_background(scene.camera, scene.street, position)
+        y, _ = draw_leader(scene.camera, scene.leader, spacing, y0)
+        ybar, _ = draw_leader(scene.camera, scene.leader, sbar, y0)
+        return y, ybar, y0
 
 
 @struct.dataclass
@@ -86,8 +97,7 @@ class PixelController:
     def output(self, scene: Scene, dynamics, reference, x, position):
         """Force error (N) at error state ``x``, the camera at ``position``: render, reference,
         error image, gain."""
-        y = render(scene.camera, scene.street, scene.leader, dynamics.spacing(x), position)
-        ybar, y0 = reference(scene, y, dynamics.sbar, position)
+        y, ybar, y0 = reference.observe(scene, dynamics.spacing(x), dynamics.sbar, position)
         return self(dynamics.force_max, ybar, y, y0)
 
 

@@ -359,15 +359,12 @@ def _check(camera, street, leader, spacing, position):
     check_finite("position", position, "give the follower's travelled distance in metres")
 
 
-def render_layers(
-    camera: Camera, street: Street, leader: Leader | None, spacing, position=0.0
-) -> tuple[Image, Image, Float[Array, "H W"]]:
-    """``(image, background, alpha)``: the camera image, the same view without the car, and the
-    car's silhouette coverage in [0, 1] (its shadow excluded). See ``render``."""
-    _check(camera, street, leader, spacing, position)
-    background = render_background(camera, street, position)
-    if leader is None:
-        return background, background, jnp.zeros(background.shape[:2], background.dtype)
+def draw_leader(
+    camera: Camera, leader: Leader, spacing, background: Image
+) -> tuple[Image, Float[Array, "H W"]]:
+    """The car at ``spacing`` drawn over a rendered ``background``: ``(image, silhouette)``.
+    One background serves several spacings (the camera image and the oracle reference at the
+    same position differ only by where the car is)."""
     cover = leader_coverage(camera, leader, spacing)
     quads = leader_quads(leader, jnp.maximum(spacing, camera.near))
     # Merge the parts of each layer: coverage adds, colour mixes by coverage.
@@ -384,7 +381,20 @@ def render_layers(
         ak = (alpha[k] * opacity[k])[..., None]
         image = image * (1.0 - ak) + colour[k] * ak
     silhouette = 1.0 - jnp.prod(1.0 - alpha * solid[:, None, None], axis=0)
-    return jnp.clip(image, 0.0, 1.0), background, silhouette
+    return jnp.clip(image, 0.0, 1.0), silhouette
+
+
+def render_layers(
+    camera: Camera, street: Street, leader: Leader | None, spacing, position=0.0
+) -> tuple[Image, Image, Float[Array, "H W"]]:
+    """``(image, background, alpha)``: the camera image, the same view without the car, and the
+    car's silhouette coverage in [0, 1] (its shadow excluded). See ``render``."""
+    _check(camera, street, leader, spacing, position)
+    background = render_background(camera, street, position)
+    if leader is None:
+        return background, background, jnp.zeros(background.shape[:2], background.dtype)
+    image, silhouette = draw_leader(camera, leader, spacing, background)
+    return image, background, silhouette
 
 
 def render(camera: Camera, street: Street, leader: Leader | None, spacing, position=0.0) -> Image:

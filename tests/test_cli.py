@@ -114,3 +114,93 @@ def test_subprocess_exit_status_and_help():
     assert usage.returncode == 0
     for command in ("render", "gallery", "streets"):
         assert command in usage.stdout
+
+
+def test_simulate_writes_csv_plot_summary(tmp_path):
+    rc = main(
+        [
+            "simulate",
+            "--sbar",
+            "12",
+            "--s0",
+            "10",
+            "--duration",
+            "2",
+            "--fps",
+            "10",
+            "--width",
+            "16",
+            "--height",
+            "12",
+            "--controller",
+            "generalized",
+            "-o",
+            str(tmp_path),
+        ]
+    )
+    assert rc == 0
+    rows = (tmp_path / "trajectory.csv").read_text().splitlines()
+    assert rows[0].startswith("t_s,spacing_m") and len(rows) == 1 + 21
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    for key in (
+        "steady_state_error_m",
+        "overshoot_m",
+        "settling_time_s",
+        "ultimate_bound_m",
+        "collided",
+    ):
+        assert key in summary
+    assert summary["collided"] is False
+    assert Image.open(tmp_path / "trajectory.png").width > 100
+
+
+def test_sweep_writes_json_and_heatmap(tmp_path):
+    rc = main(
+        [
+            "sweep",
+            "--grid",
+            "3x2",
+            "--x2-range",
+            "-2",
+            "2",
+            "--x3-range",
+            "-1",
+            "1",
+            "--sbar",
+            "12",
+            "--duration",
+            "1",
+            "--fps",
+            "10",
+            "--width",
+            "16",
+            "--height",
+            "12",
+            "--chunk",
+            "4",
+            "-o",
+            str(tmp_path),
+        ]
+    )
+    assert rc == 0
+    data = json.loads((tmp_path / "sweep.json").read_text())
+    assert data["aggregate"]["runs"] == 6 and len(data["runs"]["ultimate_bound_m"]) == 6
+    assert Image.open(tmp_path / "sweep.png").width > 100
+
+
+@pytest.mark.parametrize(
+    "args, words",
+    [
+        (["simulate", "--sbar", "0"], "sbar"),
+        (["simulate", "--controller", "fuzzy"], "controller"),
+        (["simulate", "--mode", "euler"], "mode"),
+        (["simulate", "--fps", "0"], "frame rate"),
+        (["simulate", "--s0", "0.5"], "s_min"),
+        (["sweep", "--x2-range", "-5", "30", "--sbar", "20"], "x2 range"),
+    ],
+)
+def test_loop_bad_input_exits_2(tmp_path, capsys, args, words):
+    common = ["--width", "8", "--height", "8", "--duration", "1", "--fps", "5", "-o", str(tmp_path)]
+    assert main([args[0], *common, *args[1:]]) == 2  # the later option wins
+    err = capsys.readouterr().err.strip()
+    assert words in err and "\n" not in err

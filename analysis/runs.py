@@ -1,0 +1,251 @@
+"""Closed-loop runs and sweeps written to disk: CSV, JSON and figures (the CLI's simulate and
+sweep), built on ``jaxpix.simulate`` and ``jaxpix.sweep``."""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import time
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+import jaxpix as jp  # noqa: E402
+from jaxpix.images import atomic_write  # noqa: E402
+from jaxpix.stability import summary_dict  # noqa: E402
+
+
+def _write_text(path: Path, text: str) -> Path:
+    return atomic_write(path, lambda tmp: Path(tmp).write_text(text))
+
+
+def _write_fig(path: Path, fig) -> Path:
+    atomic_write(path, lambda tmp: fig.savefig(tmp, format="png", dpi=110))
+    plt.close(fig)
+    return path
+
+
+def make_setup(
+    *,
+    sbar: float,
+    street: str | int,
+    leader: str,
+    controller: str,
+    gain: float,
+    width: int,
+    height: int,
+    feedforward: bool,
+):
+    camera = jp.Camera(width=width, height=height).check()
+    scene = jp.Scene(camera, jp.get_street(street), jp.get_leader(leader).check())
+    dyn = jp.CarFollowing(sbar=sbar, feedforward=feedforward).check()
+    ctrl = jp.PixelController(gain, controller).check(camera)
+    return scene, dyn, ctrl
+
+
+def plot_trajectory(traj, sbar: float, title: str):
+    t = np.asarray(traj.t)
+    fig, axes = plt.subplots(3, 1, figsize=(7, 7), sharex=True)
+    axes[0].plot(t, np.asarray(traj.spacing), label="spacing s")
+    axes[0].axhline(sbar, color="k", ls="--", lw=1, label="desired s̄")
+    axes[0].set_ylabel("spacing (m)")
+    axes[0].legend(loc="best")
+    axes[1].plot(t, np.asarray(traj.v1), label="leader v1")
+    axes[1].plot(t, np.asarray(traj.v2), label="follower v2")
+    axes[1].set_ylabel("speed (m/s)")
+    axes[1].legend(loc="best")
+    axes[2].plot(t, np.asarray(traj.u))
+    axes[2].set_ylabel("force error u (N)")
+    axes[2].set_xlabel("time (s)")
+    if bool(traj.collided):
+        for ax in axes:
+            ax.axvline(float(traj.t_collision), color="r", lw=1)
+        axes[0].set_title(f"{title} — collision at {float(traj.t_collision):.2f} s")
+    else:
+        axes[0].set_title(title)
+    fig.tight_layout()
+    return fig
+
+
+def simulate_run(
+    out_dir,
+    *,
+    sbar=20.0,
+    s0=10.0,
+    v1_0=0.0,
+    v2_0=0.0,
+    duration=60.0,
+    fps=40.0,
+    mode="sampled",
+    background="moving",
+    controller="plain",
+    gain=jp.PAPER_GAIN,
+    street="downtown",
+    leader="red",
+    width=64,
+    height=64,
+    feedforward=False,
+) -> dict:
+    """One closed-loop run: ``trajectory.csv``, ``trajectory.png`` and ``summary.json``."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    scene, dyn, ctrl = make_setup(
+        sbar=sbar,
+        street=street,
+        leader=leader,
+        controller=controller,
+        gain=gain,
+        width=width,
+        height=height,
+        feedforward=feedforward,
+    )
+    config = jp.SimConfig(duration=duration, fps=fps, mode=mode, background=background)
+    x0 = dyn.state(s0, v1_0, v2_0)
+    start = time.perf_counter()
+    traj = jp.simulate(scene, dyn, ctrl, x0, config=config)
+    traj.x.block_until_ready()
+    wall = time.perf_counter() - start
+    buf = io.StringIO()
+    w = csv.writer(buf)
+    w.writerow(["t_s", "spacing_m", "v1_mps", "v2_mps", "u_N", "x1", "x2", "x3", "position_m"])
+    for row in zip(
+        *(np.asarray(a) for a in (traj.t, traj.spacing, traj.v1, traj.v2, traj.u)),
+        *np.asarray(traj.x).T,
+        strict=True,
+    ):
+        w.writerow([f"{v:.6g}" for v in row])
+    _write_text(out / "trajectory.csv", buf.getvalue())
+    title = f"{controller} controller, s̄ = {sbar:g} m, {street} / {leader}, {width}x{height}"
+    _write_fig(out / "trajectory.png", plot_trajectory(traj, sbar, title))
+    summary = summary_dict(jp.summarize(traj, dyn.sbar))
+    summary |= {
+        "wall_time_s": wall,
+        "frames": config.n_frames,
+        "final_spacing_m": float(traj.spacing[-1]),
+        "settings": {
+            "sbar_m": sbar,
+            "s0_m": s0,
+            "v1_0_mps": v1_0,
+            "v2_0_mps": v2_0,
+            "duration_s": duration,
+            "fps": fps,
+            "mode": mode,
+            "background": background,
+            "controller": controller,
+            "gain": gain,
+            "street": str(street),
+            "leader": leader,
+            "width": width,
+            "height": height,
+            "feedforward": feedforward,
+        },
+    }
+    _write_text(out / "summary.json", json.dumps(summary, indent=2))
+    return summary
+
+
+def sweep_run(
+    out_dir,
+    *,
+    grid=(21, 21),
+    x2_range=(-8.0, 8.0),
+    x3_range=(-4.0, 4.0),
+    x1=0.0,
+    sbar=20.0,
+    duration=20.0,
+    fps=20.0,
+    mode="sampled",
+    background="moving",
+    controller="generalized",
+    gain=jp.PAPER_GAIN,
+    street="downtown",
+    leader="red",
+    width=64,
+    height=64,
+    feedforward=False,
+    chunk=64,
+) -> dict:
+    """A grid of initial conditions: ``sweep.json`` (per run and aggregate) and
+    ``sweep.png`` (heatmap of the ultimate bound, collisions marked)."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    scene, dyn, ctrl = make_setup(
+        sbar=sbar,
+        street=street,
+        leader=leader,
+        controller=controller,
+        gain=gain,
+        width=width,
+        height=height,
+        feedforward=feedforward,
+    )
+    config = jp.SimConfig(duration=duration, fps=fps, mode=mode, background=background)
+    x0s = jp.initial_grid(dyn, x2_range, x3_range, grid, x1=x1)
+    start = time.perf_counter()
+    summ = jp.sweep(scene, dyn, ctrl, x0s, config=config, chunk=chunk)
+    wall = time.perf_counter() - start
+    per = summary_dict(summ)
+    bound = np.asarray(summ.ultimate_bound_m).reshape(grid)
+    collided = np.asarray(summ.collided).reshape(grid)
+    ok = ~collided
+    aggregate = {
+        "runs": int(x0s.shape[0]),
+        "collisions": int(collided.sum()),
+        "ultimate_bound_m_max": float(bound[ok].max()) if ok.any() else None,
+        "ultimate_bound_m_median": float(np.median(bound[ok])) if ok.any() else None,
+        "wall_time_s": wall,
+        "runs_per_s": x0s.shape[0] / wall,
+        "devices": len(__import__("jax").devices()),
+    }
+    result = {
+        "aggregate": aggregate,
+        "grid": {
+            "x2": list(map(float, np.linspace(*x2_range, grid[0]))),
+            "x3": list(map(float, np.linspace(*x3_range, grid[1]))),
+        },
+        "initial_states": x0s.tolist(),
+        "runs": per,
+        "settings": {
+            "sbar_m": sbar,
+            "x1": x1,
+            "duration_s": duration,
+            "fps": fps,
+            "mode": mode,
+            "background": background,
+            "controller": controller,
+            "gain": gain,
+            "street": str(street),
+            "leader": leader,
+            "width": width,
+            "height": height,
+            "feedforward": feedforward,
+        },
+    }
+    _write_text(out / "sweep.json", json.dumps(result))
+    fig, ax = plt.subplots(figsize=(6, 5))
+    shown = np.where(ok, bound, np.nan)
+    im = ax.imshow(
+        shown.T,
+        origin="lower",
+        aspect="auto",
+        cmap="viridis",
+        extent=(x2_range[0], x2_range[1], x3_range[0], x3_range[1]),
+    )
+    if collided.any():
+        g2, g3 = np.meshgrid(
+            np.linspace(*x2_range, grid[0]), np.linspace(*x3_range, grid[1]), indexing="ij"
+        )
+        ax.scatter(g2[collided], g3[collided], marker="x", color="r", label="collision")
+        ax.legend(loc="upper right")
+    fig.colorbar(im, ax=ax, label="ultimate bound sup|x2| over the last quarter (m)")
+    ax.set_xlabel("x2(0) = s̄ − s(0) (m)")
+    ax.set_ylabel("x3(0) = v̄ − v2(0) (m/s)")
+    ax.set_title(f"{controller}, s̄ = {sbar:g} m, {duration:g} s, {street}/{leader}")
+    fig.tight_layout()
+    _write_fig(out / "sweep.png", fig)
+    return aggregate
