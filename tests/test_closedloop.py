@@ -235,3 +235,16 @@ def test_sweep_sharded_over_four_devices_equals_single_device():
     )
     assert out.returncode == 0, out.stderr[-2000:]
     assert "sharded ok (5,)" in out.stdout
+
+
+def test_equilibrium_spacing():
+    from analysis.fig9 import equilibrium_spacing
+
+    grid = np.linspace(6.0, 30.0, 49)
+    ctrl = PixelController(PAPER_GAIN, "generalized")
+    # fed forward, the force balances where the error image vanishes: at sbar
+    with_ff = equilibrium_spacing(SCENE, CarFollowing(sbar=14.0, feedforward=True), ctrl, grid)
+    assert abs(with_ff - 14.0) < 0.3
+    # pure pixel control needs a standing error to hold cruise speed: it settles further back
+    pure = equilibrium_spacing(SCENE, CarFollowing(sbar=14.0), ctrl, grid)
+    assert pure is None or pure > 14.3
