@@ -248,3 +248,38 @@ def test_equilibrium_spacing():
     # pure pixel control needs a standing error to hold cruise speed: it settles further back
     pure = equilibrium_spacing(SCENE, CarFollowing(sbar=14.0), ctrl, grid)
     assert pure is None or pure > 14.3
+
+
+def test_vmap_over_streets_and_leaders():
+    dyn = CarFollowing(sbar=12.0, feedforward=True)
+    x0 = dyn.state(10.0, dyn.vbar, dyn.vbar)
+    cfg = SimConfig(duration=2.0, fps=10.0)
+    ctrl = PixelController(PAPER_GAIN, "generalized")
+    names, colours = ("downtown", "dusk"), ("red", "blue")
+    streets = jp.stack([jp.get_street(n) for n in names])
+    leaders = jp.stack([jp.get_leader(c) for c in colours])
+    batch = jax.jit(
+        jax.vmap(lambda st, ld: simulate(Scene(CAM, st, ld), dyn, ctrl, x0, config=cfg))
+    )(streets, leaders)
+    for i in range(2):
+        scene = Scene(CAM, jp.get_street(names[i]), jp.get_leader(colours[i]))
+        np.testing.assert_allclose(batch.x[i], sim(scene, dyn, ctrl, x0, config=cfg).x, atol=1e-4)
+
+
+def test_frozen_background_keeps_the_camera_still():
+    dyn = CarFollowing(sbar=12.0, feedforward=True)
+    x0 = dyn.state(9.0, dyn.vbar, dyn.vbar)
+    ctrl = PixelController(PAPER_GAIN, "generalized")
+    runs = {
+        bg: sim(SCENE, dyn, ctrl, x0, config=SimConfig(4.0, 10.0, background=bg))
+        for bg in ("moving", "frozen")
+    }
+    # the follower drives 50 m either way; only the moving camera sees new background, which
+    # changes the pixels the car uncovers, hence the control
+    for traj in runs.values():
+        assert float(traj.x[-1, 3]) > 40.0
+    du = np.abs(np.asarray(runs["moving"].u) - np.asarray(runs["frozen"].u)).max()
+    assert du > 1e-3
+    # ... while both still regulate towards sbar
+    for traj in runs.values():
+        assert abs(float(traj.spacing[-1]) - 12.0) < 3.0
