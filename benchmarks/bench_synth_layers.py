@@ -1,0 +1,75 @@
+"""The synthesizer's fast forms against the plain ones they replace, and the whole network
+fast against plain, timed alternately in one process (median of repeats after compile).
+
+    python benchmarks/bench_synth_layers.py [--batch 64] [--size 64] [--mult 0.25]
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxpix import synthesizer as syn
+
+
+def _median_ms(fn, *args, repeats=7):
+    jax.block_until_ready(fn(*args))
+    ts = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        jax.block_until_ready(fn(*args))
+        ts.append(time.perf_counter() - t)
+    return 1e3 * float(np.median(ts))
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--batch", type=int, default=64)
+    ap.add_argument("--size", type=int, default=64)
+    ap.add_argument("--mult", type=float, default=0.25)
+    args = ap.parse_args()
+    key = jax.random.key(0)
+    rows = []
+    n = args.batch
+    for h, cin, cout in ((4, 256, 128), (8, 128, 64), (16, 64, 32), (32, 32, 16)):
+        x = jax.random.normal(key, (n, h, h, cin))
+        w = jax.random.normal(key, (4, 4, cin, cout)) * 0.05
+        b = jnp.zeros((cout,))
+        plain = _median_ms(jax.jit(syn.conv_transpose_plain), x, w, b)
+        fast = _median_ms(jax.jit(syn.conv_transpose_subpixel), x, w, b)
+        rows.append((f"transposed conv {h}->{2 * h}, {cin}->{cout}", plain, fast))
+    x = jax.random.normal(key, (n, 2, 2, 1024))
+    w = jax.random.normal(key, (4, 4, 1024, 2048)) * 0.01
+    b = jnp.zeros((2048,))
+    conv = jax.jit(lambda x, w, b: syn.conv(x, w, b, 2, 1))
+    rows.append(
+        (
+            "bottleneck conv 2->1, 1024->2048",
+            _median_ms(conv, x, w, b),
+            _median_ms(jax.jit(syn.bottleneck_conv_dense), x, w, b),
+        )
+    )
+    cfg = syn.SynthConfig(size=args.size, width_mult=args.mult)
+    img = jax.random.uniform(key, (n, args.size, args.size, 3))
+    sbar = jnp.full((n,), 10.0)
+    params = syn.FlowNet(cfg).init(key, img, sbar)
+    rows.append(
+        (
+            f"whole network {args.size}px x{args.mult:g}, forward",
+            _median_ms(jax.jit(syn.FlowNet(cfg, fast=False).apply), params, img, sbar),
+            _median_ms(jax.jit(syn.FlowNet(cfg, fast=True).apply), params, img, sbar),
+        )
+    )
+    print(f"# batch {n}; {jax.devices()[0].device_kind}; jax {jax.__version__}")
+    print("| op | plain ms | fast ms | fast / plain |")
+    print("|---|---|---|---|")
+    for name, p, f in rows:
+        print(f"| {name} | {p:.2f} | {f:.2f} | {f / p:.2f} |")
+
+
+if __name__ == "__main__":
+    main()

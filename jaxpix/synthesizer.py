@@ -1,0 +1,224 @@
+"""The reference view synthesizer (the paper's Section 3.2): an appearance-flow encoder-decoder
+and a bilinear sampler. (Network and sampler only so far; training, data and checkpoints are
+the rest of issue 4.)
+
+Architecture (REFERENCE.md, the authors' widths): conv 3x3 3 -> 16, then stride-2 4x4 convs
+16 -> 32 -> ... down to 1 x 1 (seven at 128 x 128), each with ReLU; the desired spacing sbar
+(metres, unnormalised) appended at the bottleneck; stride-2 4x4 transposed convs back to full
+size with ReLU; conv 3x3 -> 2 and tanh: the flow (x, y) in normalised image coordinates.
+``width_mult`` scales every width; ``SynthConfig.paper()`` is the authors' network,
+89,496,242 parameters.
+
+Two XLA-friendly forms of the same linear maps (tests check them against the plain forms):
+* a stride-2, kernel-4, padding-1 transposed convolution is four 2 x 2 convolutions, one per
+  output phase, interleaved ("sub-pixel"): XLA's CPU ConvTranspose is several times slower;
+* the encoder's last layer (a 4 x 4 kernel over a zero-padded 2 x 2 map) and the decoder's
+  first (1 x 1 -> 2 x 2) touch only four kernel taps: dense matrix products.
+Kernels use PyTorch's layouts and semantics (weights ``(kh, kw, in, out)`` here), so the
+authors' weights map one to one.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import flax.linen as nn
+import jax
+import jax.numpy as jnp
+from jaxtyping import Array, Float
+
+from jaxpix.errors import JaxpixError
+
+_BASE = 16
+
+
+@dataclasses.dataclass(frozen=True)
+class SynthConfig:
+    """Static network settings: image ``size`` (a power of two, square) and ``width_mult``."""
+
+    size: int = 64
+    width_mult: float = 0.25
+    name: str = "custom"
+
+    def __post_init__(self):
+        if self.size < 4 or self.size & (self.size - 1):
+            raise JaxpixError(f"synthesizer size must be a power of two >= 4, got {self.size}")
+        if not self.width_mult > 0:
+            raise JaxpixError(f"width_mult must be > 0, got {self.width_mult}")
+
+    @classmethod
+    def paper(cls) -> SynthConfig:
+        return cls(size=128, width_mult=1.0, name="paper")
+
+    @property
+    def depth(self) -> int:
+        return int(math.log2(self.size))
+
+    def widths(self) -> list[int]:
+        """Encoder widths after the first conv and each stride-2 layer: 16, 32, ..."""
+        return [max(2, int(round(_BASE * 2**i * self.width_mult))) for i in range(self.depth + 1)]
+
+
+# ---------------------------------------------------------------------------------------------
+# Linear maps, plain and fast
+
+
+def conv(x, w, b, stride: int, padding: int):
+    """Cross-correlation, NHWC, weights (kh, kw, in, out) (PyTorch Conv2d semantics)."""
+    y = jax.lax.conv_general_dilated(
+        x,
+        w,
+        (stride, stride),
+        [(padding, padding)] * 2,
+        dimension_numbers=("NHWC", "HWIO", "NHWC"),
+    )
+    return y + b
+
+
+def conv_transpose_plain(x, w, b):
+    """PyTorch ConvTranspose2d(kernel 4, stride 2, padding 1), NHWC, weights (4, 4, in, out):
+    out[2i - 1 + k] += x[i] w[k]. As a convolution of the 2x-dilated input with the flipped
+    kernel (the textbook form XLA runs as ConvTranspose)."""
+    y = jax.lax.conv_general_dilated(
+        x,
+        w[::-1, ::-1],
+        (1, 1),
+        [(2, 2), (2, 2)],
+        lhs_dilation=(2, 2),
+        dimension_numbers=("NHWC", "HWIO", "NHWC"),
+    )
+    return y + b
+
+
+def conv_transpose_subpixel(x, w, b):
+    """The same map as ``conv_transpose_plain`` as four 2 x 2 convolutions, one per output
+    phase. Output row 2m takes input rows m-1, m with kernel rows 3, 1; row 2m+1 takes rows
+    m, m+1 with kernel rows 2, 0 (likewise for columns)."""
+    n, h, wd, _ = x.shape
+    taps = {0: ((3, 1), (1, 0)), 1: ((2, 0), (0, 1))}  # phase -> (kernel taps, (pad lo, hi))
+    phases = []
+    for py in (0, 1):
+        row = []
+        for px in (0, 1):
+            (ky, pad_y), (kx, pad_x) = taps[py], taps[px]
+            k = w[jnp.array(ky)][:, jnp.array(kx)]  # (2, 2, in, out)
+            y = jax.lax.conv_general_dilated(
+                x, k, (1, 1), [pad_y, pad_x], dimension_numbers=("NHWC", "HWIO", "NHWC")
+            )
+            row.append(y)
+        phases.append(row)
+    # interleave: out[:, 2m + py, 2l + px] = phases[py][px][:, m, l]
+    y = jnp.stack([jnp.stack(r, axis=3) for r in phases], axis=2)  # (n, h, 2, w, 2, c)
+    return y.reshape(n, 2 * h, 2 * wd, -1) + b
+
+
+def bottleneck_conv_dense(x, w, b):
+    """The encoder's last layer, 4x4 kernel, stride 2, padding 1, on a 2 x 2 map -> 1 x 1:
+    only kernel taps 1..2 x 1..2 meet the input, so it is one dense product."""
+    n = x.shape[0]
+    return (x.reshape(n, -1) @ w[1:3, 1:3].reshape(-1, w.shape[-1]) + b).reshape(n, 1, 1, -1)
+
+
+def first_deconv_dense(x, w, b):
+    """The decoder's first layer, 1 x 1 -> 2 x 2: out[o] = x w[o + 1], a dense product."""
+    n = x.shape[0]
+    k = w[1:3, 1:3]  # (2, 2, in, out)
+    y = jnp.einsum("nc,hwco->nhwo", x.reshape(n, -1), k)
+    return y + b
+
+
+# ---------------------------------------------------------------------------------------------
+# The network
+
+
+class FlowNet(nn.Module):
+    """Image (N, S, S, 3) in [0, 1] and sbar (N,) metres -> flow (N, S, S, 2) in [-1, 1].
+    ``fast`` selects the sub-pixel and dense forms (same parameters, same function)."""
+
+    config: SynthConfig
+    fast: bool = True
+
+    def _param(self, name, kh, cin, cout):
+        fan_in = kh * kh * cin
+        bound = 1.0 / math.sqrt(fan_in)  # PyTorch's default init range
+        init = lambda key, shape: jax.random.uniform(key, shape, jnp.float32, -bound, bound)  # noqa: E731
+        w = self.param(f"{name}_w", init, (kh, kh, cin, cout))
+        b = self.param(f"{name}_b", init, (cout,))
+        return w, b
+
+    @nn.compact
+    def __call__(self, image: Float[Array, "N S S 3"], sbar: Float[Array, " N"]):
+        cfg = self.config
+        widths = cfg.widths()
+        x = nn.relu(conv(image, *self._param("enc0", 3, 3, widths[0]), 1, 1))
+        for i in range(cfg.depth):
+            w, b = self._param(f"enc{i + 1}", 4, widths[i], widths[i + 1])
+            if self.fast and x.shape[1] == 2:
+                x = bottleneck_conv_dense(x, w, b)
+            else:
+                x = conv(x, w, b, 2, 1)
+            x = nn.relu(x)
+        x = jnp.concatenate([x, jnp.reshape(sbar, (-1, 1, 1, 1)).astype(x.dtype)], axis=-1)
+        cin = widths[-1] + 1
+        for i in reversed(range(cfg.depth)):
+            w, b = self._param(f"dec{i}", 4, cin, widths[i])
+            if self.fast and x.shape[1] == 1:
+                x = first_deconv_dense(x, w, b)
+            elif self.fast:
+                x = conv_transpose_subpixel(x, w, b)
+            else:
+                x = conv_transpose_plain(x, w, b)
+            x = nn.relu(x)
+            cin = widths[i]
+        return jnp.tanh(conv(x, *self._param("head", 3, widths[0], 2), 1, 1))
+
+
+def count_params(config: SynthConfig) -> int:
+    """Parameters of the network for ``config``, without allocating them."""
+    shapes = jax.eval_shape(
+        FlowNet(config).init,
+        jax.random.key(0),
+        jnp.zeros((1, config.size, config.size, 3)),
+        jnp.zeros((1,)),
+    )
+    return sum(math.prod(x.shape) for x in jax.tree_util.tree_leaves(shapes))
+
+
+# ---------------------------------------------------------------------------------------------
+# The sampler
+
+
+def grid_sample(image: Float[Array, "H W C"], grid: Float[Array, "H2 W2 2"]):
+    """Bilinear sampling with PyTorch's ``grid_sample(align_corners=False,
+    padding_mode='zeros')`` semantics: ``grid[..., 0]`` is x (columns) and ``grid[..., 1]`` is
+    y (rows), both in [-1, 1] across the image's outer pixel edges; samples outside read 0.
+    Differentiable with respect to the image and the grid."""
+    h, w = image.shape[:2]
+    ix = ((grid[..., 0] + 1.0) * w - 1.0) / 2.0
+    iy = ((grid[..., 1] + 1.0) * h - 1.0) / 2.0
+    x0, y0 = jnp.floor(ix), jnp.floor(iy)
+    fx, fy = ix - x0, iy - y0
+    out = 0.0
+    for dy, wy in ((0, 1.0 - fy), (1, fy)):
+        for dx, wx in ((0, 1.0 - fx), (1, fx)):
+            xi, yi = x0 + dx, y0 + dy
+            inside = (xi >= 0) & (xi <= w - 1) & (yi >= 0) & (yi <= h - 1)
+            v = image[
+                jnp.clip(yi, 0, h - 1).astype(jnp.int32), jnp.clip(xi, 0, w - 1).astype(jnp.int32)
+            ]
+            out = out + jnp.where(inside, wx * wy, 0.0)[..., None] * v
+    return out
+
+
+def identity_grid(height: int, width: int) -> Float[Array, "H W 2"]:
+    """Pixel centres in normalised coordinates (align_corners=False): (2j + 1) / W - 1."""
+    xs = (2.0 * jnp.arange(width) + 1.0) / width - 1.0
+    ys = (2.0 * jnp.arange(height) + 1.0) / height - 1.0
+    gx, gy = jnp.meshgrid(xs, ys)
+    return jnp.stack([gx, gy], axis=-1)
+
+
+def warp(image: Float[Array, "H W 3"], flow: Float[Array, "H W 2"]):
+    """The synthesized view: ``image`` resampled at the identity grid plus ``flow``."""
+    return grid_sample(image, identity_grid(*image.shape[:2]) + flow)

@@ -1,0 +1,105 @@
+"""The synthesizer network's linear maps and the sampler, against plain references."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxpix import synthesizer as syn
+
+
+def _deconv_loop(x, w, b):
+    """PyTorch ConvTranspose2d(k=4, s=2, p=1) by its definition: out[2i - 1 + k] += x[i] w[k]."""
+    n, h, wd, _ = x.shape
+    out = np.zeros((n, 2 * h, 2 * wd, w.shape[-1])) + b
+    for i in range(h):
+        for j in range(wd):
+            for ky in range(4):
+                for kx in range(4):
+                    oy, ox = 2 * i - 1 + ky, 2 * j - 1 + kx
+                    if 0 <= oy < 2 * h and 0 <= ox < 2 * wd:
+                        out[:, oy, ox] += x[:, i, j] @ w[ky, kx]
+    return out
+
+
+def test_paper_config_has_the_authors_parameter_count():
+    assert syn.count_params(syn.SynthConfig.paper()) == 89_496_242
+
+
+def test_transposed_conv_forms_equal_the_definition():
+    rng = np.random.default_rng(0)
+    for h in (1, 2, 5):
+        x = rng.normal(size=(2, h, h + 1, 3)).astype(np.float32)
+        w = rng.normal(size=(4, 4, 3, 4)).astype(np.float32)
+        b = rng.normal(size=(4,)).astype(np.float32)
+        want = _deconv_loop(x, w, b)
+        np.testing.assert_allclose(syn.conv_transpose_plain(x, w, b), want, atol=1e-4)
+        np.testing.assert_allclose(syn.conv_transpose_subpixel(x, w, b), want, atol=1e-4)
+        if h == 1:
+            np.testing.assert_allclose(
+                syn.first_deconv_dense(x[:, :, :1], w, b),
+                _deconv_loop(x[:, :, :1], w, b),
+                atol=1e-4,
+            )
+
+
+def test_dense_bottleneck_equals_the_strided_conv():
+    rng = np.random.default_rng(1)
+    x = rng.normal(size=(3, 2, 2, 5)).astype(np.float32)
+    w = rng.normal(size=(4, 4, 5, 6)).astype(np.float32)
+    b = rng.normal(size=(6,)).astype(np.float32)
+    np.testing.assert_allclose(
+        syn.bottleneck_conv_dense(x, w, b), syn.conv(x, w, b, 2, 1), atol=1e-4
+    )
+
+
+def test_fast_network_equals_plain_network():
+    cfg = syn.SynthConfig(size=16, width_mult=0.25)
+    img = jax.random.uniform(jax.random.key(0), (2, 16, 16, 3))
+    sbar = jnp.array([10.0, 20.0])
+    params = syn.FlowNet(cfg).init(jax.random.key(1), img, sbar)
+    fast = syn.FlowNet(cfg, fast=True).apply(params, img, sbar)
+    plain = syn.FlowNet(cfg, fast=False).apply(params, img, sbar)
+    assert fast.shape == (2, 16, 16, 2) and float(jnp.abs(fast).max()) <= 1.0
+    np.testing.assert_allclose(fast, plain, atol=1e-5)
+
+
+def _grid_sample_loop(image, grid):
+    """PyTorch grid_sample(bilinear, align_corners=False, zeros), one sample at a time."""
+    h, w, c = image.shape
+    out = np.zeros(grid.shape[:2] + (c,))
+    for a in range(grid.shape[0]):
+        for b in range(grid.shape[1]):
+            x = ((grid[a, b, 0] + 1) * w - 1) / 2
+            y = ((grid[a, b, 1] + 1) * h - 1) / 2
+            x0, y0 = int(np.floor(x)), int(np.floor(y))
+            for yy in (y0, y0 + 1):
+                for xx in (x0, x0 + 1):
+                    if 0 <= yy < h and 0 <= xx < w:
+                        out[a, b] += (1 - abs(x - xx)) * (1 - abs(y - yy)) * image[yy, xx]
+    return out
+
+
+def test_grid_sample_matches_loop_inside_and_outside():
+    rng = np.random.default_rng(2)
+    image = rng.uniform(size=(6, 7, 3)).astype(np.float32)
+    grid = rng.uniform(-1.6, 1.6, size=(5, 4, 2)).astype(np.float32)  # many samples outside
+    np.testing.assert_allclose(
+        syn.grid_sample(image, grid), _grid_sample_loop(image, grid), atol=1e-5
+    )
+    # the identity grid reproduces the image
+    np.testing.assert_allclose(syn.warp(image, np.zeros((6, 7, 2), np.float32)), image, atol=1e-6)
+
+
+def test_sampler_is_differentiable_in_flow_and_image():
+    image = jax.random.uniform(jax.random.key(3), (8, 8, 3))
+    flow = 0.1 * jax.random.normal(jax.random.key(4), (8, 8, 2))
+    g_img, g_flow = jax.grad(lambda i, f: jnp.sum(syn.warp(i, f) ** 2), argnums=(0, 1))(image, flow)
+    assert bool(jnp.all(jnp.isfinite(g_img))) and bool(jnp.all(jnp.isfinite(g_flow)))
+    with jax.enable_x64(True):
+        i64, f64 = image.astype(jnp.float64), flow.astype(jnp.float64)
+        d = jax.random.normal(jax.random.key(5), f64.shape, jnp.float64)
+        f = lambda ff: jnp.sum(syn.warp(i64, ff) ** 2)  # noqa: E731
+        g = jnp.sum(jax.grad(f)(f64) * d)
+        h = 1e-6
+        fd = (f(f64 + h * d) - f(f64 - h * d)) / (2 * h)
+        assert abs(float(g) - float(fd)) <= 1e-4 * max(1.0, abs(float(fd)))
