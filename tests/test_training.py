@@ -1,0 +1,64 @@
+"""The rendered training set and the training step."""
+
+import jax
+import numpy as np
+import optax
+import pytest
+
+import jaxpix as jp
+from jaxpix.dataset import DataConfig, make_dataset
+from jaxpix.synthesizer import SynthConfig
+from train.trainer import init_state, l1_loss, make_train_step
+
+SMALL = DataConfig(
+    streets=("downtown", "dusk"),
+    colours=("red", "blue"),
+    sbars=(10.0, 20.0),
+    s_first=6.0,
+    s_last=12.0,
+    s_step=2.0,
+    size=16,
+)
+
+
+def test_dataset_follows_the_protocol():
+    ds = make_dataset(SMALL)
+    n_groups, n_spacings = 2 * 2 * 1, 4  # streets x colours x positions; 6, 8, 10, 12 m
+    assert len(ds) == n_groups * 2 * n_spacings
+    assert ds.observations.shape == (n_groups * n_spacings, 16, 16, 3)
+    assert ds.references.shape == (n_groups * 2, 16, 16, 3)
+    # every tuple's images are the renders they claim to be
+    cam = jp.Camera(width=16, height=16)
+    render = jax.jit(jp.render)
+    for k in (0, 5, len(ds) - 1):
+        g = int(ds.group[k])
+        street = jp.get_street(SMALL.streets[g // 2])
+        leader = jp.get_leader(SMALL.colours[g % 2])
+        sbar, obs, ref = ds.batch(k)
+        np.testing.assert_allclose(obs, render(cam, street, leader, ds.spacing[k], 0.0), atol=1e-5)
+        np.testing.assert_allclose(ref, render(cam, street, leader, sbar, 0.0), atol=1e-5)
+    # deterministic, and extra camera positions come from the seed
+    a = DataConfig(n_random_positions=3, seed=4).all_positions()
+    np.testing.assert_array_equal(a, DataConfig(n_random_positions=3, seed=4).all_positions())
+    assert a.shape == (4,) and a[0] == 0.0
+
+
+def test_bad_data_config():
+    with pytest.raises(jp.JaxpixError, match="spacings"):
+        DataConfig(s_first=10.0, s_last=5.0)
+    with pytest.raises(jp.JaxpixError, match="sbars"):
+        DataConfig(sbars=(0.0,))
+
+
+def test_train_step_lowers_the_l1_loss():
+    ds = make_dataset(SMALL)
+    cfg = SynthConfig(size=16, width_mult=0.25)
+    opt = optax.adam(1e-3)
+    state = init_state(cfg, opt, jax.random.key(0))
+    step = make_train_step(cfg, opt)
+    sbar, obs, ref = ds.batch(np.arange(len(ds)))
+    first = float(l1_loss(cfg, state.params, sbar, obs, ref))
+    for _ in range(30):
+        state, loss = step(state, sbar, obs, ref)
+    assert int(state.step) == 30 and np.isfinite(float(loss))
+    assert float(l1_loss(cfg, state.params, sbar, obs, ref)) < 0.9 * first

@@ -1,0 +1,52 @@
+"""The synthesizer's training step: L1 between the warped observation and the true reference
+(the paper's loss), Adam at 1e-3 (its optimiser), one jitted update per batch.
+
+(The loop with evaluation, progress, orbax checkpoints and resume is the rest of issue 4.)
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import optax
+
+from jaxpix.synthesizer import FlowNet, SynthConfig, warp
+
+
+class TrainState(NamedTuple):
+    params: dict
+    opt_state: optax.OptState
+    step: jnp.ndarray
+
+
+def synthesize(config: SynthConfig, params, image, sbar):
+    """ŷ̄ = I_Syn(s̄, y) for a batch: images (N, S, S, 3) in [0, 1], sbar (N,) metres."""
+    flow = FlowNet(config).apply(params, image, sbar)
+    return jax.vmap(warp)(image, flow)
+
+
+def l1_loss(config: SynthConfig, params, sbar, observation, reference):
+    return jnp.mean(jnp.abs(synthesize(config, params, observation, sbar) - reference))
+
+
+def init_state(config: SynthConfig, optimizer: optax.GradientTransformation, key) -> TrainState:
+    x = jnp.zeros((1, config.size, config.size, 3))
+    params = FlowNet(config).init(key, x, jnp.zeros((1,)))
+    return TrainState(params, optimizer.init(params), jnp.asarray(0))
+
+
+def make_train_step(config: SynthConfig, optimizer: optax.GradientTransformation):
+    """``step(state, sbar, observation, reference) -> (state, loss)``, jitted, the state's
+    buffers donated."""
+
+    def step(state: TrainState, sbar, observation, reference):
+        loss, grads = jax.value_and_grad(
+            lambda p: l1_loss(config, p, sbar, observation, reference)
+        )(state.params)
+        updates, opt_state = optimizer.update(grads, state.opt_state, state.params)
+        params = optax.apply_updates(state.params, updates)
+        return TrainState(params, opt_state, state.step + 1), loss
+
+    return jax.jit(step, donate_argnums=0)
