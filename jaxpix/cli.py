@@ -200,6 +200,24 @@ def _add_loop(p: argparse.ArgumentParser, *, sbar, duration, fps, controller) ->
     p.add_argument("--height", type=int, default=64, help="camera pixels (64)")
 
 
+def _cmd_train(args) -> int:
+    from train.loop import train
+
+    if args.steps < 1 or args.batch < 1:
+        raise JaxpixError("steps and batch must be >= 1")
+    out = train(
+        args.output,
+        config=args.config,
+        steps=args.steps,
+        batch=args.batch,
+        lr=args.lr,
+        eval_every=args.eval_every,
+        checkpoint_every=args.checkpoint_every,
+    )
+    print(" ".join(f"{k}={v}" for k, v in out.items()))
+    return 0
+
+
 def _cmd_streets(args) -> int:
     from jaxpix.scene import HELDOUT_STREETS, LEADER_COLOURS, STREETS, TRAIN_STREETS
 
@@ -253,6 +271,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--x1", type=float, default=0.0, help="initial leader speed error, m/s")
     p.add_argument("--chunk", type=int, default=64, help="runs per device per call")
     p.set_defaults(run=_cmd_sweep)
+
+    p = sub.add_parser("train", help="train the view synthesizer (resumes from -o DIR)")
+    p.add_argument("--config", default="default", help="paper, default or tiny")
+    p.add_argument("-o", "--output", default="checkpoints/synth", help="checkpoint directory")
+    p.add_argument("--steps", type=int, default=2000, help="total updates (2000)")
+    p.add_argument("--batch", type=int, default=64, help="batch size (64, the paper's)")
+    p.add_argument("--lr", type=float, default=1e-3, help="Adam learning rate (1e-3)")
+    p.add_argument("--eval-every", type=int, default=200, help="held-out evaluation period")
+    p.add_argument("--checkpoint-every", type=int, default=200, help="checkpoint period")
+    p.set_defaults(run=_cmd_train)
 
     p = sub.add_parser("streets", help="list the street presets and leader colours")
     p.set_defaults(run=_cmd_streets)

@@ -204,3 +204,9 @@ def test_loop_bad_input_exits_2(tmp_path, capsys, args, words):
     assert main([args[0], *common, *args[1:]]) == 2  # the later option wins
     err = capsys.readouterr().err.strip()
     assert words in err and "\n" not in err
+
+
+def test_train_bad_config_exits_2(tmp_path, capsys):
+    assert main(["train", "--config", "huge", "-o", str(tmp_path)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "unknown synthesizer config" in err and "\n" not in err

@@ -1,5 +1,7 @@
 """The rendered training set and the training step."""
 
+import json
+
 import jax
 import numpy as np
 import optax
@@ -62,3 +64,48 @@ def test_train_step_lowers_the_l1_loss():
         state, loss = step(state, sbar, obs, ref)
     assert int(state.step) == 30 and np.isfinite(float(loss))
     assert float(l1_loss(cfg, state.params, sbar, obs, ref)) < 0.9 * first
+
+
+def test_training_resumes_from_its_checkpoint(tmp_path):
+    from train.loop import train
+
+    data = DataConfig(
+        streets=("downtown",),
+        colours=("red",),
+        sbars=(10.0, 20.0),
+        s_first=6.0,
+        s_last=20.0,
+        s_step=2.0,
+        size=16,
+    )
+    first = train(
+        tmp_path,
+        config="tiny",
+        steps=4,
+        batch=4,
+        eval_every=2,
+        checkpoint_every=2,
+        data=data,
+        progress=False,
+    )
+    assert first == {**first, "step": 4, "resumed_from": 0}
+    # "killed" after step 4: a new run on the same directory continues from there
+    again = train(
+        tmp_path,
+        config="tiny",
+        steps=6,
+        batch=4,
+        eval_every=2,
+        checkpoint_every=2,
+        data=data,
+        progress=False,
+    )
+    assert again["resumed_from"] == 4 and again["step"] == 6
+    steps = [json.loads(line)["step"] for line in (tmp_path / "log.jsonl").read_text().splitlines()]
+    assert steps == [2, 4, 6]
+    with pytest.raises(jp.JaxpixError, match="holds a model with config"):
+        from jaxpix.checkpoints import restore_checkpoint
+        from train.loop import CONFIGS
+
+        state = init_state(CONFIGS["tiny"], optax.adam(1e-3), jax.random.key(0))
+        restore_checkpoint(tmp_path, state, {"config": "default"})

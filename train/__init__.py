@@ -1,2 +1,2 @@
-"""Training the reference view synthesizer (the paper's Section 3.2). Not yet implemented:
-the synthesizer arrives with issue 4; nothing here is exposed until then."""
+"""Training the reference view synthesizer (the paper's Section 3.2): the jitted train step
+(``train.trainer``) and the resumable, checkpointed loop (``train.loop``, ``jaxpix train``)."""

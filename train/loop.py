@@ -1,0 +1,116 @@
+"""Training the reference view synthesizer: the paper's set-up (L1, Adam 1e-3, batch 64,
+shuffled, last partial batch dropped) on the rendered training streets, evaluated on the
+held-out streets, checkpointed with orbax and resumable: run it again on the same directory
+and it continues from the newest checkpoint.
+
+(Still to come for issue 4: the shipped checkpoint, open-loop quality, figures.)
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import time
+from pathlib import Path
+
+import jax
+import numpy as np
+import optax
+from tqdm.auto import tqdm
+
+from jaxpix.checkpoints import latest_step, restore_checkpoint, save_checkpoint
+from jaxpix.dataset import DataConfig, make_dataset
+from jaxpix.errors import JaxpixError
+from jaxpix.images import atomic_write
+from jaxpix.scene import HELDOUT_STREETS
+from jaxpix.synthesizer import SynthConfig
+from train.trainer import init_state, l1_loss, make_train_step
+
+CONFIGS = {
+    "paper": SynthConfig(size=128, width_mult=1.0, name="paper"),
+    "default": SynthConfig(size=64, width_mult=0.25, name="default"),
+    "tiny": SynthConfig(size=16, width_mult=0.25, name="tiny"),
+}
+
+
+def get_config(name: str) -> SynthConfig:
+    if name not in CONFIGS:
+        raise JaxpixError(f"unknown synthesizer config {name!r}; use one of {', '.join(CONFIGS)}")
+    return CONFIGS[name]
+
+
+def _batches(n: int, batch: int, epoch: int, seed: int):
+    """Shuffled index batches of one epoch, the last partial batch dropped."""
+    order = np.random.default_rng([seed, epoch]).permutation(n)
+    for k in range(n // batch):
+        yield order[k * batch : (k + 1) * batch]
+
+
+def train(
+    out_dir,
+    *,
+    config: str = "default",
+    steps: int = 2000,
+    batch: int = 64,
+    lr: float = 1e-3,
+    eval_every: int = 200,
+    checkpoint_every: int = 200,
+    seed: int = 0,
+    data: DataConfig | None = None,
+    progress: bool = True,
+) -> dict:
+    """Train to ``steps`` updates in total, resuming from ``out_dir`` if it holds a checkpoint.
+    Writes checkpoints and ``log.jsonl`` (step, train loss, held-out loss) to ``out_dir``."""
+    cfg = get_config(config)
+    meta = {"config": config, **{k: v for k, v in dataclasses.asdict(cfg).items()}}
+    data = data or DataConfig(size=cfg.size)
+    if data.size != cfg.size:
+        raise JaxpixError(f"data size {data.size} does not match the network's {cfg.size}")
+    held = dataclasses.replace(data, streets=HELDOUT_STREETS[: max(1, len(data.streets))])
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    ds, ds_eval = make_dataset(data), make_dataset(held)
+    if len(ds) < batch:
+        raise JaxpixError(f"batch {batch} is larger than the data set ({len(ds)} tuples)")
+    opt = optax.adam(lr)
+    state = init_state(cfg, opt, jax.random.key(seed))
+    start = 0
+    if latest_step(out) is not None:
+        state, start, _ = restore_checkpoint(out, state, meta)
+    step_fn = make_train_step(cfg, opt)
+    eval_fn = jax.jit(lambda p, s, o, r: l1_loss(cfg, p, s, o, r))
+    per_epoch = len(ds) // batch
+    log = out / "log.jsonl"
+    lines = log.read_text().splitlines() if log.exists() else []
+    lines = [ln for ln in lines if json.loads(ln)["step"] <= start]
+    bar = tqdm(
+        total=steps, initial=start, desc=f"train {config}", unit="step", disable=not progress
+    )
+    step, loss, t0 = start, float("nan"), time.perf_counter()
+    while step < steps:
+        epoch, offset = divmod(step, per_epoch)
+        for k, idx in enumerate(_batches(len(ds), batch, epoch, seed)):
+            if k < offset:
+                continue  # resumed mid-epoch: skip the batches already seen
+            state, loss = step_fn(state, *ds.batch(idx))
+            step += 1
+            bar.update(1)
+            bar.set_postfix(loss=f"{float(loss):.4f}")
+            if step % eval_every == 0 or step == steps:
+                idx_e = np.arange(min(len(ds_eval), 256))
+                held_loss = float(eval_fn(state.params, *ds_eval.batch(idx_e)))
+                lines.append(
+                    json.dumps({"step": step, "train_l1": float(loss), "heldout_l1": held_loss})
+                )
+                atomic_write(log, lambda tmp: Path(tmp).write_text("\n".join(lines) + "\n"))
+            if step % checkpoint_every == 0 or step == steps:
+                save_checkpoint(out, step, state, meta)
+            if step >= steps:
+                break
+    bar.close()
+    return {
+        "step": step,
+        "resumed_from": start,
+        "train_l1": float(loss),
+        "seconds": time.perf_counter() - t0,
+    }
