@@ -37,12 +37,17 @@ def equilibrium_spacing(scene, dyn, ctrl, s_grid) -> float | None:
         return dyn.applied(ctrl.output(scene, dyn, ref, x, 0.0))
 
     r = np.asarray(jax.jit(jax.vmap(residual))(jnp.asarray(s_grid)))
-    sign = np.sign(r)
-    idx = np.nonzero(sign[:-1] * sign[1:] < 0)[0]
-    if idx.size == 0:
+    # roots: grid points where the residual is exactly 0, and sign changes between points
+    exact = [(float(s_grid[i]), i) for i in np.nonzero(r == 0)[0]]
+    change = np.nonzero(r[:-1] * r[1:] < 0)[0]
+    crossings = [
+        (float(s_grid[i] - r[i] * (s_grid[i + 1] - s_grid[i]) / (r[i + 1] - r[i])), i)
+        for i in change
+    ]
+    roots = exact + crossings
+    if not roots:
         return None
-    i = idx[np.argmin(np.abs(s_grid[idx] - float(dyn.sbar)))]  # the crossing nearest sbar
-    return float(s_grid[i] - r[i] * (s_grid[i + 1] - s_grid[i]) / (r[i + 1] - r[i]))
+    return min(roots, key=lambda root: abs(root[0] - float(dyn.sbar)))[0]  # nearest sbar
 
 
 def run(

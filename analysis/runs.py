@@ -4,11 +4,13 @@ sweep), built on ``jaxpix.simulate`` and ``jaxpix.sweep``."""
 from __future__ import annotations
 
 import csv
+import dataclasses
 import io
 import json
 import time
 from pathlib import Path
 
+import jax
 import matplotlib
 
 matplotlib.use("Agg")
@@ -30,22 +32,37 @@ def _write_fig(path: Path, fig) -> Path:
     return path
 
 
-def make_setup(
-    *,
-    sbar: float,
-    street: str | int,
-    leader: str,
-    controller: str,
-    gain: float,
-    width: int,
-    height: int,
-    feedforward: bool,
-):
-    camera = jp.Camera(width=width, height=height).check()
-    scene = jp.Scene(camera, jp.get_street(street), jp.get_leader(leader).check())
-    dyn = jp.CarFollowing(sbar=sbar, feedforward=feedforward).check()
-    ctrl = jp.PixelController(gain, controller).check(camera)
-    return scene, dyn, ctrl
+@dataclasses.dataclass(frozen=True)
+class LoopSettings:
+    """What a run or a sweep closes the loop over (shared by ``simulate_run`` and
+    ``sweep_run``, and written into their JSON)."""
+
+    sbar: float = 20.0
+    duration: float = 60.0
+    fps: float = 40.0
+    mode: str = "sampled"
+    background: str = "moving"
+    controller: str = "plain"
+    gain: float = jp.PAPER_GAIN
+    street: str | int = "downtown"
+    leader: str = "red"
+    width: int = 64
+    height: int = 64
+    feedforward: bool = False
+
+    def build(self):
+        """``(scene, dynamics, controller, config)``, checked (one-line errors)."""
+        camera = jp.Camera(width=self.width, height=self.height).check()
+        scene = jp.Scene(camera, jp.get_street(self.street), jp.get_leader(self.leader).check())
+        dyn = jp.CarFollowing(sbar=self.sbar, feedforward=self.feedforward).check()
+        ctrl = jp.PixelController(self.gain, self.controller).check(camera)
+        config = jp.SimConfig(
+            duration=self.duration, fps=self.fps, mode=self.mode, background=self.background
+        )
+        return scene, dyn, ctrl, config
+
+    def to_dict(self) -> dict:
+        return {**dataclasses.asdict(self), "street": str(self.street)}
 
 
 def plot_trajectory(traj, sbar: float, title: str):
@@ -73,38 +90,14 @@ def plot_trajectory(traj, sbar: float, title: str):
 
 
 def simulate_run(
-    out_dir,
-    *,
-    sbar=20.0,
-    s0=10.0,
-    v1_0=0.0,
-    v2_0=0.0,
-    duration=60.0,
-    fps=40.0,
-    mode="sampled",
-    background="moving",
-    controller="plain",
-    gain=jp.PAPER_GAIN,
-    street="downtown",
-    leader="red",
-    width=64,
-    height=64,
-    feedforward=False,
+    out_dir, settings: LoopSettings | None = None, *, s0=10.0, v1_0=0.0, v2_0=0.0
 ) -> dict:
-    """One closed-loop run: ``trajectory.csv``, ``trajectory.png`` and ``summary.json``."""
+    """One closed-loop run from spacing ``s0`` (m) and speeds ``v1_0``, ``v2_0`` (m/s):
+    ``trajectory.csv``, ``trajectory.png`` and ``summary.json``."""
+    st = settings or LoopSettings()
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    scene, dyn, ctrl = make_setup(
-        sbar=sbar,
-        street=street,
-        leader=leader,
-        controller=controller,
-        gain=gain,
-        width=width,
-        height=height,
-        feedforward=feedforward,
-    )
-    config = jp.SimConfig(duration=duration, fps=fps, mode=mode, background=background)
+    scene, dyn, ctrl, config = st.build()
     x0 = dyn.state(s0, v1_0, v2_0)
     start = time.perf_counter()
     traj = jp.simulate(scene, dyn, ctrl, x0, config=config)
@@ -120,30 +113,17 @@ def simulate_run(
     ):
         w.writerow([f"{v:.6g}" for v in row])
     _write_text(out / "trajectory.csv", buf.getvalue())
-    title = f"{controller} controller, s̄ = {sbar:g} m, {street} / {leader}, {width}x{height}"
-    _write_fig(out / "trajectory.png", plot_trajectory(traj, sbar, title))
+    title = (
+        f"{st.controller} controller, s̄ = {st.sbar:g} m, {st.street} / {st.leader}, "
+        f"{st.width}x{st.height}"
+    )
+    _write_fig(out / "trajectory.png", plot_trajectory(traj, st.sbar, title))
     summary = summary_dict(jp.summarize(traj, dyn.sbar))
     summary |= {
         "wall_time_s": wall,
         "frames": config.n_frames,
         "final_spacing_m": float(traj.spacing[-1]),
-        "settings": {
-            "sbar_m": sbar,
-            "s0_m": s0,
-            "v1_0_mps": v1_0,
-            "v2_0_mps": v2_0,
-            "duration_s": duration,
-            "fps": fps,
-            "mode": mode,
-            "background": background,
-            "controller": controller,
-            "gain": gain,
-            "street": str(street),
-            "leader": leader,
-            "width": width,
-            "height": height,
-            "feedforward": feedforward,
-        },
+        "settings": {**st.to_dict(), "s0_m": s0, "v1_0_mps": v1_0, "v2_0_mps": v2_0},
     }
     _write_text(out / "summary.json", json.dumps(summary, indent=2))
     return summary
@@ -151,40 +131,20 @@ def simulate_run(
 
 def sweep_run(
     out_dir,
+    settings: LoopSettings | None = None,
     *,
     grid=(21, 21),
     x2_range=(-8.0, 8.0),
     x3_range=(-4.0, 4.0),
     x1=0.0,
-    sbar=20.0,
-    duration=20.0,
-    fps=20.0,
-    mode="sampled",
-    background="moving",
-    controller="generalized",
-    gain=jp.PAPER_GAIN,
-    street="downtown",
-    leader="red",
-    width=64,
-    height=64,
-    feedforward=False,
     chunk=64,
 ) -> dict:
     """A grid of initial conditions: ``sweep.json`` (per run and aggregate) and
     ``sweep.png`` (heatmap of the ultimate bound, collisions marked)."""
+    st = settings or LoopSettings(duration=20.0, fps=20.0, controller="generalized")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    scene, dyn, ctrl = make_setup(
-        sbar=sbar,
-        street=street,
-        leader=leader,
-        controller=controller,
-        gain=gain,
-        width=width,
-        height=height,
-        feedforward=feedforward,
-    )
-    config = jp.SimConfig(duration=duration, fps=fps, mode=mode, background=background)
+    scene, dyn, ctrl, config = st.build()
     x0s = jp.initial_grid(dyn, x2_range, x3_range, grid, x1=x1)
     start = time.perf_counter()
     summ = jp.sweep(scene, dyn, ctrl, x0s, config=config, chunk=chunk)
@@ -200,7 +160,7 @@ def sweep_run(
         "ultimate_bound_m_median": float(np.median(bound[ok])) if ok.any() else None,
         "wall_time_s": wall,
         "runs_per_s": x0s.shape[0] / wall,
-        "devices": len(__import__("jax").devices()),
+        "devices": len(jax.devices()),
     }
     result = {
         "aggregate": aggregate,
@@ -210,21 +170,7 @@ def sweep_run(
         },
         "initial_states": x0s.tolist(),
         "runs": per,
-        "settings": {
-            "sbar_m": sbar,
-            "x1": x1,
-            "duration_s": duration,
-            "fps": fps,
-            "mode": mode,
-            "background": background,
-            "controller": controller,
-            "gain": gain,
-            "street": str(street),
-            "leader": leader,
-            "width": width,
-            "height": height,
-            "feedforward": feedforward,
-        },
+        "settings": {**st.to_dict(), "x1": x1},
     }
     _write_text(out / "sweep.json", json.dumps(result))
     fig, ax = plt.subplots(figsize=(6, 5))
@@ -245,7 +191,7 @@ def sweep_run(
     fig.colorbar(im, ax=ax, label="ultimate bound sup|x2| over the last quarter (m)")
     ax.set_xlabel("x2(0) = s̄ − s(0) (m)")
     ax.set_ylabel("x3(0) = v̄ − v2(0) (m/s)")
-    ax.set_title(f"{controller}, s̄ = {sbar:g} m, {duration:g} s, {street}/{leader}")
+    ax.set_title(f"{st.controller}, s̄ = {st.sbar:g} m, {st.duration:g} s, {st.street}/{st.leader}")
     fig.tight_layout()
     _write_fig(out / "sweep.png", fig)
     return aggregate

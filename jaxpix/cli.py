@@ -6,6 +6,7 @@ Bad input exits with status 2 and a one-line message, never a traceback.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import sys
@@ -117,28 +118,18 @@ def _cmd_gallery(args) -> int:
     return 0
 
 
-def _loop_settings(args) -> dict:
-    return dict(
-        sbar=args.sbar,
-        duration=args.duration,
-        fps=args.fps,
-        mode=args.mode,
-        background=args.background,
-        controller=args.controller,
-        gain=args.gain,
-        street=args.street,
-        leader=args.leader,
-        width=args.width,
-        height=args.height,
-        feedforward=args.feedforward,
-    )
+def _loop_settings(args):
+    from analysis.runs import LoopSettings
+
+    names = [f.name for f in dataclasses.fields(LoopSettings)]
+    return LoopSettings(**{n: getattr(args, n) for n in names})
 
 
 def _cmd_simulate(args) -> int:
     from analysis.runs import simulate_run
 
     summary = simulate_run(
-        args.output, s0=args.s0, v1_0=args.v1, v2_0=args.v2, **_loop_settings(args)
+        args.output, _loop_settings(args), s0=args.s0, v1_0=args.v1, v2_0=args.v2
     )
     keys = (
         "steady_state_error_m",
@@ -157,12 +148,12 @@ def _cmd_sweep(args) -> int:
 
     agg = sweep_run(
         args.output,
+        _loop_settings(args),
         grid=args.grid,
         x2_range=tuple(args.x2_range),
         x3_range=tuple(args.x3_range),
         x1=args.x1,
         chunk=args.chunk,
-        **_loop_settings(args),
     )
     print(" ".join(f"{k}={v}" for k, v in agg.items()))
     print(f"wrote {args.output}/sweep.json, sweep.png")

@@ -97,13 +97,14 @@ def quad_coverage(camera: Camera, geom: Float[Array, "8"]) -> Float[Array, "H W"
 
 
 def composite(
-    base: Image, cover: Float[Array, "K H W"], colour: Float[Array, "K 3"]
+    base: Image, cover: Float[Array, "K H W"], colour: Float[Array, "K 3"] | Float[Array, "K H W 3"]
 ) -> tuple[Image, Float[Array, "H W"]]:
-    """Layers of alpha ``cover[k]`` and colour ``colour[k]`` drawn over ``base`` in order
-    k = 0, 1, ... with the "over" operator. Returns the image and the layers' union alpha."""
+    """Layers of alpha ``cover[k]`` and colour ``colour[k]`` (one RGB per layer, or per pixel)
+    drawn over ``base`` in order k = 0, 1, ... with the "over" operator. Returns the image and
+    the layers' union alpha."""
 
     # A sequential scan: a cumulative product over layers lowers to an O(K^2) window reduction
-    # on XLA's CPU backend, several times slower for the ~100 layers of a street.
+    # on XLA's CPU backend.
     def over(carry, layer):
         image, keep = carry
         a, c = layer
@@ -365,8 +366,8 @@ def draw_leader(
     """The car at ``spacing`` drawn over a rendered ``background``: ``(image, silhouette)``.
     One background serves several spacings (the camera image and the oracle reference at the
     same position differ only by where the car is)."""
-    cover = leader_coverage(camera, leader, spacing)
     quads = leader_quads(leader, jnp.maximum(spacing, camera.near))
+    cover = jax.vmap(lambda g: quad_coverage(camera, g))(quads.geom)
     # Merge the parts of each layer: coverage adds, colour mixes by coverage.
     layers = jnp.asarray(LEADER_LAYERS)
     n_layers = LEADER_LAYERS[-1] + 1
@@ -376,10 +377,7 @@ def draw_leader(
     alpha = jnp.minimum(a, 1.0)
     opacity = jax.ops.segment_max(quads.opacity, layers, n_layers)
     solid = jax.ops.segment_max(quads.solid, layers, n_layers)
-    image = background
-    for k in range(n_layers):  # a dozen layers: unrolled "over"
-        ak = (alpha[k] * opacity[k])[..., None]
-        image = image * (1.0 - ak) + colour[k] * ak
+    image, _ = composite(background, alpha * opacity[:, None, None], colour)
     silhouette = 1.0 - jnp.prod(1.0 - alpha * solid[:, None, None], axis=0)
     return jnp.clip(image, 0.0, 1.0), silhouette
 

@@ -66,18 +66,8 @@ def summary_dict(summary: Summary) -> dict:
     out = {}
     for name in summary.__dataclass_fields__:
         v = np.asarray(getattr(summary, name))
-        if v.dtype == bool:
-            out[name] = v.tolist()
-        else:
-            out[name] = np.where(np.isfinite(v), v, np.nan).tolist()
-            out[name] = _nan_to_none(out[name])
+        out[name] = v.tolist() if v.dtype == bool else np.where(np.isfinite(v), v, None).tolist()
     return out
-
-
-def _nan_to_none(v):
-    if isinstance(v, list):
-        return [_nan_to_none(a) for a in v]
-    return None if (isinstance(v, float) and math.isnan(v)) else v
 
 
 def initial_grid(dynamics, x2_range, x3_range, grid=(21, 21), x1=0.0, position=0.0):
