@@ -7,6 +7,7 @@ import csv
 import dataclasses
 import io
 import json
+import math
 import time
 from pathlib import Path
 
@@ -20,6 +21,21 @@ import numpy as np  # noqa: E402
 import jaxpix as jp  # noqa: E402
 from jaxpix.images import atomic_write  # noqa: E402
 from jaxpix.stability import summary_dict  # noqa: E402
+
+
+def json_ready(v):
+    """JSON-safe: non-finite floats become None, numpy scalars and arrays become lists."""
+    if isinstance(v, dict):
+        return {k: json_ready(x) for k, x in v.items()}
+    if isinstance(v, list | tuple):
+        return [json_ready(x) for x in v]
+    if isinstance(v, np.ndarray):
+        return json_ready(v.tolist())
+    if isinstance(v, np.generic):
+        v = v.item()
+    if isinstance(v, float) and not math.isfinite(v):
+        return None
+    return v
 
 
 def _write_text(path: Path, text: str) -> Path:

@@ -2,9 +2,22 @@
 
 from jaxpix.camera import Camera
 from jaxpix.closedloop import SimConfig, Trajectory, simulate
-from jaxpix.control import PAPER_GAIN, LinearFeedback, OracleReference, PixelController, Scene
+from jaxpix.control import (
+    PAPER_GAIN,
+    LearnedReference,
+    LinearFeedback,
+    OracleReference,
+    PixelController,
+    Scene,
+)
 from jaxpix.dynamics import CarFollowing
 from jaxpix.errors import JaxpixError
+from jaxpix.pretrained import (
+    DEFAULT_CHECKPOINT,
+    checkpoint_info,
+    export_synthesizer,
+    load_synthesizer,
+)
 from jaxpix.renderer import (
     composite,
     draw_leader,
@@ -33,12 +46,14 @@ from jaxpix.scene import (
     stack,
 )
 from jaxpix.stability import Summary, initial_grid, summarize, sweep
+from jaxpix.synthesizer import SynthConfig, Synthesizer
 
 __version__ = "0.1.0"
 
 __all__ = [
     "Camera",
     "CarFollowing",
+    "LearnedReference",
     "LinearFeedback",
     "OracleReference",
     "PAPER_GAIN",
@@ -46,6 +61,12 @@ __all__ = [
     "Scene",
     "SimConfig",
     "Summary",
+    "SynthConfig",
+    "Synthesizer",
+    "DEFAULT_CHECKPOINT",
+    "checkpoint_info",
+    "export_synthesizer",
+    "load_synthesizer",
     "Trajectory",
     "initial_grid",
     "simulate",

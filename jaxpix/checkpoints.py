@@ -70,3 +70,28 @@ def restore_checkpoint(directory, like, config: dict | None = None):
             "it may be corrupt: delete that step's directory to fall back to an older one"
         ) from None
     return out["state"], step, saved_config
+
+
+def restore_raw(directory) -> tuple[object, int, dict]:
+    """Restore ``(state, step, saved_config)`` from the newest step in ``directory`` as saved
+    (nested dicts of arrays), without a target structure."""
+    step = latest_step(directory)
+    if step is None:
+        raise JaxpixError(
+            f"no checkpoint in {str(directory)!r}; train one first or give the right directory"
+        )
+    try:
+        with _manager(directory, create=False) as mngr:
+            out = mngr.restore(
+                step,
+                args=ocp.args.Composite(
+                    state=ocp.args.StandardRestore(), config=ocp.args.JsonRestore()
+                ),
+            )
+    except Exception as e:
+        msg = str(e).splitlines()[0] if str(e) else type(e).__name__
+        raise JaxpixError(
+            f"checkpoint step {step} in {str(directory)!r} cannot be read ({msg[:160]}); "
+            "it may be corrupt: delete that step's directory to fall back to an older one"
+        ) from None
+    return out["state"], step, out["config"]

@@ -192,10 +192,14 @@ def _add_loop(p: argparse.ArgumentParser, *, sbar, duration, fps, controller) ->
 
 
 def _cmd_train(args) -> int:
-    from train.loop import train
+    from jaxpix.dataset import DataConfig
+    from train.loop import get_config, train
 
     if args.steps < 1 or args.batch < 1:
         raise JaxpixError("steps and batch must be >= 1")
+    if args.random_positions < 0:
+        raise JaxpixError("--random-positions must be >= 0")
+    data = DataConfig(size=get_config(args.config).size, n_random_positions=args.random_positions)
     out = train(
         args.output,
         config=args.config,
@@ -204,8 +208,102 @@ def _cmd_train(args) -> int:
         lr=args.lr,
         eval_every=args.eval_every,
         checkpoint_every=args.checkpoint_every,
+        data=data,
+        schedule=args.schedule,
     )
     print(" ".join(f"{k}={v}" for k, v in out.items()))
+    return 0
+
+
+def _cmd_synth(args) -> int:
+    import jax
+    import numpy as np
+
+    from jaxpix.camera import Camera
+    from jaxpix.images import atomic_write, contact_sheet, save_png
+    from jaxpix.pretrained import load_synthesizer
+    from jaxpix.renderer import draw_leader, render_background
+    from jaxpix.scene import get_leader, get_street
+
+    for name, v in (("spacing", args.spacing), ("sbar", args.sbar)):
+        if not math.isfinite(v) or v <= 0:
+            raise JaxpixError(f"--{name} must be a positive number of metres, got {v:g}")
+    synth = load_synthesizer(args.checkpoint)
+    size = synth.config.size
+    camera = Camera(width=size, height=size)
+    street, leader = get_street(args.street), get_leader(args.leader)
+    if leader is None:
+        raise JaxpixError("--leader must name a car colour; run `jaxpix streets` for the list")
+    leader.check()
+
+    @jax.jit
+    def views(synth, street, leader):
+        bg = render_background(camera, street, args.position)
+        y = draw_leader(camera, leader, args.spacing, bg)[0]
+        return y, synth(y, args.sbar), draw_leader(camera, leader, args.sbar, bg)[0]
+
+    y, hat, true = (np.asarray(a) for a in views(synth, street, leader))
+    path = save_png(hat, args.output, scale=args.scale)
+    l1 = float(np.abs(hat - true).mean())
+    psnr = float(10 * np.log10(1.0 / max(float(((hat - true) ** 2).mean()), 1e-12)))
+    print(f"wrote {path}: synthesized view at sbar={args.sbar:g} m from s={args.spacing:g} m; ")
+    print(f"against the true render: L1 {l1:.4f}, PSNR {psnr:.1f} dB")
+    if args.sheet:
+        err = np.clip(4 * np.abs(hat - true), 0, 1)
+        sheet = contact_sheet(
+            np.asarray([[y, hat, true, err]]).repeat(args.scale, 2).repeat(args.scale, 3),
+            [str(args.street)],
+            [f"camera s={args.spacing:g}", f"synth sbar={args.sbar:g}", "true", "|err| x4"],
+        )
+        atomic_write(args.sheet, lambda tmp: sheet.save(tmp, format="PNG"))
+        print(f"wrote {args.sheet}")
+    return 0
+
+
+def _cmd_analyze(args) -> int:
+    import warnings
+
+    from analysis.analyze import AnalyzeSettings, analyze
+
+    for name in ("sbar", "duration", "fps"):
+        v = getattr(args, name)
+        if not math.isfinite(v) or v <= 0:
+            raise JaxpixError(f"--{name} must be a positive number, got {v:g}")
+    settings = AnalyzeSettings(
+        sbar=args.sbar,
+        street=args.street,
+        leader=args.leader,
+        controller=args.controller,
+        gain=args.gain,
+        grid=args.grid,
+        duration=args.duration,
+        fps=args.fps,
+        checkpoint=args.checkpoint,
+    )
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        report = analyze(args.output, settings)
+    for w in caught:
+        print(f"jaxpix analyze: warning: {w.message}", file=sys.stderr)
+    print(f"wrote {Path(args.output) / 'report.md'} and report.json")
+    print(report["comparison"])
+    return 0
+
+
+def _cmd_demo(args) -> int:
+    from analysis.demo import demo
+
+    summary = demo(args.output, checkpoint=args.checkpoint, quick=args.quick)
+    t = summary["timings"]["total_s"]
+    print(f"wrote {Path(args.output) / 'report.md'} (and figures, loop.gif) in {t:.0f} s")
+    return 0
+
+
+def _cmd_export(args) -> int:
+    from jaxpix.pretrained import export_synthesizer
+
+    out = export_synthesizer(args.checkpoint, args.output)
+    print(f"wrote {out}")
     return 0
 
 
@@ -271,7 +369,52 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--lr", type=float, default=1e-3, help="Adam learning rate (1e-3)")
     p.add_argument("--eval-every", type=int, default=200, help="held-out evaluation period")
     p.add_argument("--checkpoint-every", type=int, default=200, help="checkpoint period")
+    p.add_argument(
+        "--random-positions",
+        type=int,
+        default=0,
+        help="camera positions per street beyond the paper's one (0)",
+    )
+    p.add_argument(
+        "--schedule", choices=("constant", "cosine"), default="constant", help="learning rate"
+    )
     p.set_defaults(run=_cmd_train)
+
+    p = sub.add_parser("synth", help="synthesize the reference view from one camera frame")
+    p.add_argument("--checkpoint", help="synthesizer directory (default: the shipped one)")
+    p.add_argument("--street", default="downtown", help="preset name or integer seed")
+    p.add_argument("--leader", default="red", help="leader colour name")
+    p.add_argument("--spacing", type=float, default=25.0, help="camera frame's spacing, m (25)")
+    p.add_argument("--sbar", type=float, default=10.0, help="desired spacing, m (10)")
+    p.add_argument("--position", type=float, default=0.0, help="metres travelled along the street")
+    p.add_argument("--scale", type=int, default=2, help="enlarge the PNGs by this factor (2)")
+    p.add_argument("-o", "--output", default="view.png", help="PNG of the synthesized view")
+    p.add_argument("--sheet", help="also write camera | synthesized | true | error here")
+    p.set_defaults(run=_cmd_synth)
+
+    p = sub.add_parser("analyze", help="assumptions, Lemma 1 and Theorem 2: report.md/json")
+    p.add_argument("--sbar", type=float, default=10.0, help="desired spacing, m (10)")
+    p.add_argument("--street", default="harbour", help="street of the sweep and Theorem 2")
+    p.add_argument("--leader", default="red", help="leader colour name")
+    p.add_argument("--controller", choices=("plain", "generalized"), default="generalized")
+    p.add_argument("--gain", type=float, default=983.04, help="K (983.04, the paper's)")
+    p.add_argument("--grid", type=_grid, default=(9, 9), help="sweep N2xN3 (9x9)")
+    p.add_argument("--duration", type=float, default=30.0, help="sweep horizon, s (30)")
+    p.add_argument("--fps", type=float, default=20.0, help="camera frames per second (20)")
+    p.add_argument("--checkpoint", help="synthesizer directory (default: the shipped one)")
+    p.add_argument("-o", "--output", default="analysis-out", help="output directory")
+    p.set_defaults(run=_cmd_analyze)
+
+    p = sub.add_parser("demo", help="the paper end to end: Fig. 9, theory, sweep, animation")
+    p.add_argument("-o", "--output", default="demo", help="output directory (demo)")
+    p.add_argument("--checkpoint", help="synthesizer directory (default: the shipped one)")
+    p.add_argument("--quick", action="store_true", help="tiny horizons and grids (a smoke run)")
+    p.set_defaults(run=_cmd_demo)
+
+    p = sub.add_parser("export", help="keep only the parameters of a training checkpoint")
+    p.add_argument("checkpoint", help="training directory (jaxpix train -o DIR)")
+    p.add_argument("-o", "--output", required=True, help="directory for the parameters")
+    p.set_defaults(run=_cmd_export)
 
     p = sub.add_parser("streets", help="list the street presets and leader colours")
     p.set_defaults(run=_cmd_streets)

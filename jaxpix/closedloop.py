@@ -214,7 +214,7 @@ def simulate(
     """
     reference = OracleReference() if reference is None else reference
     config = SimConfig() if config is None else config
-    check_inputs(scene, dynamics, controller, x0, config)
+    check_inputs(scene, dynamics, controller, x0, config, reference)
     return _run(scene, dynamics, controller, x0, reference, config)
 
 
@@ -242,13 +242,15 @@ def _run(scene, dynamics, controller, x0, reference, config):
     )
 
 
-def check_inputs(scene, dynamics, controller, x0, config):
+def check_inputs(scene, dynamics, controller, x0, config, reference=None):
     if not isinstance(config, SimConfig):
         raise JaxpixError(f"config must be a SimConfig, got {type(config).__name__}")
     scene.camera.check()
     scene.leader.check()
     dynamics.check()
     controller.check(scene.camera)
+    if hasattr(reference, "check"):
+        reference.check(scene.camera)
     check_state(x0)
     x = concrete(x0)
     s = concrete(dynamics.sbar)

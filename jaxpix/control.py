@@ -12,7 +12,8 @@ Error images:
   (the paper's 3x3 example).
 
 A reference supplies ``ybar`` (and ``y0``) from the current frame. ``OracleReference`` renders
-them exactly (the paper's Problem 1); a learned synthesizer (Problem 2) has the same call.
+them exactly (the paper's Problem 1); ``LearnedReference`` synthesizes them from the frame with
+the trained network (Problem 2).
 """
 
 from __future__ import annotations
@@ -26,6 +27,9 @@ from jaxpix.camera import Camera
 from jaxpix.errors import JaxpixError, check_finite
 from jaxpix.renderer import draw_leader, render_background
 from jaxpix.scene import Leader, Street
+from jaxpix.synthesizer import Synthesizer
+
+BACKGROUND_SOURCES = ("render", "synth")
 
 PAPER_GAIN = 128 * 128 * 3 / 50  # = 983.04: the paper's K = (1/50) 1 on 128 x 128 x 3
 CONTROLLERS = ("plain", "generalized")
@@ -60,6 +64,39 @@ class OracleReference:
         y, _ = draw_leader(scene.camera, scene.leader, spacing, y0)
         ybar, _ = draw_leader(scene.camera, scene.leader, sbar, y0)
         return y, ybar, y0
+
+
+@struct.dataclass
+class LearnedReference:
+    """The reference of Problem 2: ``ybar = I_Syn(sbar, y)`` synthesized from the current
+    frame by the trained network, every frame, inside the loop's graph.
+
+    The generalized error's background ``y0`` is ``"synth"``, ``I_Syn(s0, y)`` with a large
+    ``s0`` (metres), the car pushed far away as the paper suggests, or ``"render"``, the street
+    rendered without the car (static)."""
+
+    synth: Synthesizer
+    s0: float | Float[Array, ""] = 40.0
+    background: str = struct.field(pytree_node=False, default="synth")
+
+    def check(self, camera: Camera) -> LearnedReference:
+        if self.background not in BACKGROUND_SOURCES:
+            raise JaxpixError(f"unknown background source {self.background!r}; use render or synth")
+        check_finite("s0", self.s0, "give the background spacing in metres")
+        self.synth.check(camera)
+        return self
+
+    def _y0(self, y, rendered):
+        return rendered() if self.background == "render" else self.synth(y, self.s0)
+
+    def __call__(self, scene: Scene, y, sbar, position):
+        bg = lambda: render_background(scene.camera, scene.street, position)  # noqa: E731
+        return self.synth(y, sbar), self._y0(y, bg)
+
+    def observe(self, scene: Scene, spacing, sbar, position):
+        bg = render_background(scene.camera, scene.street, position)
+        y, _ = draw_leader(scene.camera, scene.leader, spacing, bg)
+        return y, self.synth(y, sbar), self._y0(y, lambda: bg)
 
 
 @struct.dataclass

@@ -120,7 +120,7 @@ def sweep(
 
     run = jax.jit(jax.vmap(one), in_shardings=(sharding,))
     # validate once on concrete values, before tracing (tracers skip the checks)
-    check_inputs(scene, dynamics, controller, x0s[0], config)
+    check_inputs(scene, dynamics, controller, x0s[0], config, reference)
     s = np.asarray(dynamics.sbar)
     if (s - x0s[:, 1] <= config.s_min).any():
         raise JaxpixError(f"every initial spacing must exceed s_min = {config.s_min:g} m")
@@ -143,3 +143,17 @@ def sweep(
         bar.update(per_call - pad)
     bar.close()
     return jax.tree_util.tree_map(lambda *a: np.concatenate(a), *pieces)
+
+
+def nearest_root(grid, values, target: float) -> float | None:
+    """The root of a sampled function nearest ``target``: grid points where ``values`` is
+    exactly 0 and linear interpolation across sign changes; None if there is none."""
+    grid, r = np.asarray(grid, float), np.asarray(values, float)
+    roots = list(grid[r == 0])
+    change = np.nonzero(r[:-1] * r[1:] < 0)[0]
+    roots += list(
+        grid[change] - r[change] * (grid[change + 1] - grid[change]) / (r[change + 1] - r[change])
+    )
+    if not roots:
+        return None
+    return float(min(roots, key=lambda root: abs(root - target)))

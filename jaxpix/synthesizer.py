@@ -1,6 +1,6 @@
 """The reference view synthesizer (the paper's Section 3.2): an appearance-flow encoder-decoder
-and a bilinear sampler. (Network and sampler only so far; training, data and checkpoints are
-the rest of issue 4.)
+and a bilinear sampler, and ``Synthesizer``, a trained network as a pytree (its parameters
+are leaves, so it is jitted, vmapped and differentiated with the rest of the closed loop).
 
 Architecture (REFERENCE.md, the authors' widths): conv 3x3 3 -> 16, then stride-2 4x4 convs
 16 -> 32 -> ... down to 1 x 1 (seven at 128 x 128), each with ReLU; the desired spacing sbar
@@ -26,6 +26,7 @@ import math
 import flax.linen as nn
 import jax
 import jax.numpy as jnp
+from flax import struct
 from jaxtyping import Array, Float
 
 from jaxpix.errors import JaxpixError
@@ -134,14 +135,19 @@ def first_deconv_dense(x, w, b):
 
 class FlowNet(nn.Module):
     """Image (N, S, S, 3) in [0, 1] and sbar (N,) metres -> flow (N, S, S, 2) in [-1, 1].
-    ``fast`` selects the sub-pixel and dense forms (same parameters, same function)."""
+    ``fast`` selects the sub-pixel and dense forms (same parameters, same function).
+    ``zero_head`` initialises the last conv to 0: training starts from the identity flow, the
+    camera image copied, instead of a random warp (PyTorch's default init everywhere else)."""
 
     config: SynthConfig
     fast: bool = True
+    zero_head: bool = True
 
     def _param(self, name, kh, cin, cout):
         fan_in = kh * kh * cin
         bound = 1.0 / math.sqrt(fan_in)  # PyTorch's default init range
+        if name == "head" and self.zero_head:
+            bound = 0.0
         init = lambda key, shape: jax.random.uniform(key, shape, jnp.float32, -bound, bound)  # noqa: E731
         w = self.param(f"{name}_w", init, (kh, kh, cin, cout))
         b = self.param(f"{name}_b", init, (cout,))
@@ -222,3 +228,38 @@ def identity_grid(height: int, width: int) -> Float[Array, "H W 2"]:
 def warp(image: Float[Array, "H W 3"], flow: Float[Array, "H W 2"]):
     """The synthesized view: ``image`` resampled at the identity grid plus ``flow``."""
     return grid_sample(image, identity_grid(*image.shape[:2]) + flow)
+
+
+# ---------------------------------------------------------------------------------------------
+# A trained synthesizer
+
+
+@struct.dataclass
+class Synthesizer:
+    """I_Syn: a network config (static) and its parameters (leaves). ``synth(image, sbar)``
+    maps one camera image (S, S, 3) in [0, 1] and a desired spacing (metres) to the
+    synthesized reference view ŷ̄ (S, S, 3); ``synth.batch`` does (N, S, S, 3), (N,)."""
+
+    config: SynthConfig = struct.field(pytree_node=False)
+    params: dict
+
+    def flow(self, images: Float[Array, "N S S 3"], sbar: Float[Array, " N"]):
+        """Appearance flow (N, S, S, 2) in normalised image coordinates."""
+        return FlowNet(self.config).apply(self.params, images, sbar)
+
+    def batch(self, images: Float[Array, "N S S 3"], sbar: Float[Array, " N"]):
+        return jax.vmap(warp)(images, self.flow(images, sbar))
+
+    def __call__(self, image: Float[Array, "S S 3"], sbar) -> Float[Array, "S S 3"]:
+        sbar = jnp.reshape(jnp.asarray(sbar, image.dtype), (1,))
+        return self.batch(image[None], sbar)[0]
+
+    def check(self, camera) -> Synthesizer:
+        """The camera must give the square image size the network was trained on."""
+        s = self.config.size
+        if (camera.height, camera.width) != (s, s):
+            raise JaxpixError(
+                f"the synthesizer takes {s}x{s} images but the camera gives "
+                f"{camera.width}x{camera.height}; use a {s}x{s} camera or another checkpoint"
+            )
+        return self

@@ -56,10 +56,12 @@ def test_fast_network_equals_plain_network():
     cfg = syn.SynthConfig(size=16, width_mult=0.25)
     img = jax.random.uniform(jax.random.key(0), (2, 16, 16, 3))
     sbar = jnp.array([10.0, 20.0])
-    params = syn.FlowNet(cfg).init(jax.random.key(1), img, sbar)
+    # a random head: the default zero head would make both outputs 0
+    params = syn.FlowNet(cfg, zero_head=False).init(jax.random.key(1), img, sbar)
     fast = syn.FlowNet(cfg, fast=True).apply(params, img, sbar)
     plain = syn.FlowNet(cfg, fast=False).apply(params, img, sbar)
     assert fast.shape == (2, 16, 16, 2) and float(jnp.abs(fast).max()) <= 1.0
+    assert float(jnp.abs(fast).std()) > 1e-3  # a non-trivial flow
     np.testing.assert_allclose(fast, plain, atol=1e-5)
 
 
@@ -103,3 +105,11 @@ def test_sampler_is_differentiable_in_flow_and_image():
         h = 1e-6
         fd = (f(f64 + h * d) - f(f64 - h * d)) / (2 * h)
         assert abs(float(g) - float(fd)) <= 1e-4 * max(1.0, abs(float(fd)))
+
+
+def test_zero_head_starts_from_the_identity_warp():
+    cfg = syn.SynthConfig(size=16, width_mult=0.25)
+    img = jax.random.uniform(jax.random.key(0), (2, 16, 16, 3))
+    params = syn.FlowNet(cfg).init(jax.random.key(1), img, jnp.array([10.0, 20.0]))
+    synth = syn.Synthesizer(cfg, params)
+    np.testing.assert_allclose(synth.batch(img, jnp.array([10.0, 20.0])), img, atol=1e-6)

@@ -9,8 +9,8 @@ import pytest
 
 import jaxpix as jp
 from jaxpix.dataset import DataConfig, make_dataset
-from jaxpix.synthesizer import SynthConfig
-from train.trainer import init_state, l1_loss, make_train_step
+from jaxpix.synthesizer import FlowNet, SynthConfig
+from train.trainer import TrainState, init_state, l1_loss, make_train_step
 
 SMALL = DataConfig(
     streets=("downtown", "dusk"),
@@ -56,7 +56,10 @@ def test_train_step_lowers_the_l1_loss():
     ds = make_dataset(SMALL)
     cfg = SynthConfig(size=16, width_mult=0.25)
     opt = optax.adam(1e-3)
-    state = init_state(cfg, opt, jax.random.key(0))
+    # from a random flow (the default zero head starts at the copy baseline, already close)
+    x = jax.numpy.zeros((1, 16, 16, 3))
+    params = FlowNet(cfg, zero_head=False).init(jax.random.key(0), x, jax.numpy.zeros((1,)))
+    state = TrainState(params, opt.init(params), jax.numpy.asarray(0))
     step = make_train_step(cfg, opt)
     sbar, obs, ref = ds.batch(np.arange(len(ds)))
     first = float(l1_loss(cfg, state.params, sbar, obs, ref))

@@ -57,10 +57,12 @@ def train(
     checkpoint_every: int = 200,
     seed: int = 0,
     data: DataConfig | None = None,
+    schedule: str = "constant",
     progress: bool = True,
 ) -> dict:
     """Train to ``steps`` updates in total, resuming from ``out_dir`` if it holds a checkpoint.
-    Writes checkpoints and ``log.jsonl`` (step, train loss, held-out loss) to ``out_dir``."""
+    Writes checkpoints and ``log.jsonl`` (step, train loss, held-out loss) to ``out_dir``.
+    ``schedule``: "constant" (the paper's) or "cosine" (decay to 0 at ``steps``)."""
     cfg = get_config(config)
     meta = {"config": config, **{k: v for k, v in dataclasses.asdict(cfg).items()}}
     data = data or DataConfig(size=cfg.size)
@@ -72,7 +74,12 @@ def train(
     ds, ds_eval = make_dataset(data), make_dataset(held)
     if len(ds) < batch:
         raise JaxpixError(f"batch {batch} is larger than the data set ({len(ds)} tuples)")
-    opt = optax.adam(lr)
+    if schedule == "constant":
+        opt = optax.adam(lr)
+    elif schedule == "cosine":
+        opt = optax.adam(optax.cosine_decay_schedule(lr, steps))
+    else:
+        raise JaxpixError(f"unknown schedule {schedule!r}; use constant or cosine")
     state = init_state(cfg, opt, jax.random.key(seed))
     start = 0
     if latest_step(out) is not None:

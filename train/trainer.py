@@ -1,7 +1,7 @@
 """The synthesizer's training step: L1 between the warped observation and the true reference
 (the paper's loss), Adam at 1e-3 (its optimiser), one jitted update per batch.
 
-(The loop with evaluation, progress, orbax checkpoints and resume is the rest of issue 4.)
+The loop with evaluation, progress, checkpoints and resume is ``train.loop``.
 """
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ import jax
 import jax.numpy as jnp
 import optax
 
-from jaxpix.synthesizer import FlowNet, SynthConfig, warp
+from jaxpix.synthesizer import FlowNet, SynthConfig, Synthesizer
 
 
 class TrainState(NamedTuple):
@@ -23,8 +23,7 @@ class TrainState(NamedTuple):
 
 def synthesize(config: SynthConfig, params, image, sbar):
     """ŷ̄ = I_Syn(s̄, y) for a batch: images (N, S, S, 3) in [0, 1], sbar (N,) metres."""
-    flow = FlowNet(config).apply(params, image, sbar)
-    return jax.vmap(warp)(image, flow)
+    return Synthesizer(config, params).batch(image, sbar)
 
 
 def l1_loss(config: SynthConfig, params, sbar, observation, reference):

@@ -1,0 +1,339 @@
+"""The paper's theory, computed from rendered pixels for one s̄, leader and street: the
+assumptions A1-A6, Lemma 1 (static output feedback from the Riccati equation with the kernel
+condition), Theorem 2 (the ultimate bound from the measured ε2) against an empirical bound
+from a vmapped sweep of the learned closed loop.
+
+    jaxpix analyze --sbar 10 --street harbour --leader red -o DIR
+
+writes ``report.md`` (tables, figures, verdicts), ``report.json`` (every number) and the
+figures ``assumptions.png`` and ``uub.png`` into DIR.
+
+Conventions. The theorem is about the decoupled subsystem: the leader at cruise speed
+(x1 = 0) and the steady force fed forward, so the sweep uses ``feedforward=True`` and starts
+from x1 = 0; forces are newtons (``u = force_max mean(K e)``), spacings metres, speeds m/s.
+The generalized error is the one whose sign assumption A3 holds for every colour (Section
+3.3), so ε2 and u* are measured for the controller selected by ``controller``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import time
+import warnings
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+import jaxpix as jp  # noqa: E402
+from analysis.runs import json_ready  # noqa: E402
+from jaxpix.assumptions import Thresholds, check_assumptions, epsilon2, error_curves  # noqa: E402
+from jaxpix.errors import JaxpixError  # noqa: E402
+from jaxpix.images import atomic_write  # noqa: E402
+from jaxpix.sof import closed_form, solve_sof  # noqa: E402
+from jaxpix.stability import initial_grid, sweep  # noqa: E402
+from jaxpix.uub import bound_terms, theorem2  # noqa: E402
+
+
+@dataclasses.dataclass(frozen=True)
+class AnalyzeSettings:
+    sbar: float = 10.0
+    street: str = "harbour"
+    leader: str = "red"
+    streets: tuple = (*jp.TRAIN_STREETS, *jp.HELDOUT_STREETS)  # for A1
+    controller: str = "generalized"
+    gain: float = jp.PAPER_GAIN
+    s_step: float = 0.25  # m, the spacing grid of the error curves
+    grid: tuple = (9, 9)  # sweep initial conditions, x2 x x3
+    x2_range: tuple = (-6.0, 4.0)
+    x3_range: tuple = (-3.0, 3.0)
+    duration: float = 30.0
+    fps: float = 20.0
+    checkpoint: str | None = None
+
+
+def trained_sbar_warning(sbar: float, info: dict) -> str | None:
+    """A message when s̄ lies outside the synthesizer's trained references."""
+    sbars = info.get("data", {}).get("sbars") or [10.0, 20.0, 30.0]
+    lo, hi = min(sbars), max(sbars)
+    if sbar < lo:
+        return f"sbar = {sbar:g} m is {lo - sbar:g} m below the trained range [{lo:g}, {hi:g}] m"
+    if sbar > hi:
+        return f"sbar = {sbar:g} m is {sbar - hi:g} m above the trained range [{lo:g}, {hi:g}] m"
+    return None
+
+
+def analyze(out_dir, settings: AnalyzeSettings | None = None, *, progress: bool = True) -> dict:
+    cfg = settings or AnalyzeSettings()
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    synth = jp.load_synthesizer(cfg.checkpoint)
+    info = jp.checkpoint_info(cfg.checkpoint)
+    warn = trained_sbar_warning(cfg.sbar, info)
+    if warn:
+        warnings.warn(warn + "; the synthesizer extrapolates there", stacklevel=2)
+    size = synth.config.size
+    camera = jp.Camera(width=size, height=size)
+    leader = jp.get_leader(cfg.leader)
+    if leader is None:
+        raise JaxpixError("--leader must name a car colour")
+    leader.check()
+    if cfg.street not in cfg.streets:
+        streets = (cfg.street, *cfg.streets)
+    else:
+        streets = cfg.streets
+    dyn = jp.CarFollowing(sbar=cfg.sbar, feedforward=True).check()
+    s_grid = np.arange(5.5, 40.0 + 1e-9, cfg.s_step)
+    if not (s_grid[0] < cfg.sbar < s_grid[-1]):
+        raise JaxpixError(f"sbar must lie inside the measured spacings (5.5, 40) m, got {cfg.sbar}")
+
+    # -- assumptions ---------------------------------------------------------------------------
+    curves = error_curves(
+        camera,
+        {n: jp.get_street(n) for n in streets},
+        leader,
+        cfg.sbar,
+        s_grid,
+        synth=synth,
+        gain=cfg.gain,
+        dynamics=dyn,
+    )
+    thresholds = Thresholds()
+    rows = check_assumptions(curves, thresholds)
+    c = next(r["c"] for r in rows if r["name"].startswith("A5"))
+    k = streets.index(cfg.street)
+
+    # -- Lemma 1 -------------------------------------------------------------------------------
+    m = (dyn.alpha1, dyn.m1, dyn.alpha2, dyn.m2)
+    lemma = {"c_per_m": c}
+    if c > 0:
+        num = solve_sof(*m, c)
+        cf = closed_form(*m, c)
+        pr = closed_form(*m, c, printed=True)
+        # the appendix compared where alpha1/m1 != alpha2/m2 too (a heavier, draggier leader)
+        m_uneq = (2 * dyn.alpha1, dyn.m1, dyn.alpha2, dyn.m2)
+        num_u, cf_u, pr_u = (
+            solve_sof(*m_uneq, c), closed_form(*m_uneq, c), closed_form(*m_uneq, c, printed=True)
+        )  # fmt: skip
+        rel = lambda a, b: float(np.abs(a.P - b.P).max() / np.abs(b.P).max())  # noqa: E731
+        lemma |= {
+            "numerical": num.to_dict(),
+            "closed_form": cf.to_dict(),
+            "closed_form_vs_numerical": rel(cf, num),
+            "printed_vs_numerical": rel(pr, num),
+            "unequal_ratios": {
+                "alpha1, m1, alpha2, m2": list(m_uneq),
+                "numerical": num_u.to_dict(),
+                "closed_form_vs_numerical": rel(cf_u, num_u),
+                "printed_vs_numerical": rel(pr_u, num_u),
+                "printed_riccati_residual": pr_u.riccati_residual,
+            },
+        }
+
+    # -- Theorem 2 -----------------------------------------------------------------------------
+    kind = cfg.controller
+    u_star = curves.u_star_gen[k] if kind == "generalized" else curves.u_star_plain[k]
+    u_hat = curves.u_hat_gen[k] if kind == "generalized" else curves.u_hat_plain[k]
+    eps2 = epsilon2(curves, kind)
+    eps2_street = float(np.max(np.abs(u_hat - u_star)))
+    theory = theorem2(curves.x2, u_star, eps2_street, m2=dyn.m2, alpha2=dyn.alpha2)
+    theory["eps2_all_streets_N"] = eps2
+
+    # -- empirical bound from a sweep of the learned loop --------------------------------------
+    scene = jp.Scene(camera, jp.get_street(cfg.street), leader)
+    ctrl = jp.PixelController(cfg.gain, kind).check(camera)
+    ref = jp.LearnedReference(synth, background="synth")
+    x0s = initial_grid(dyn, cfg.x2_range, cfg.x3_range, cfg.grid)
+    sim = jp.SimConfig(duration=cfg.duration, fps=cfg.fps)
+    summ = sweep(scene, dyn, ctrl, x0s, reference=ref, config=sim, progress=progress)
+    collided = np.asarray(summ.collided)
+    ub = np.asarray(summ.ultimate_bound_state)
+    arrays = {k: np.asarray(getattr(summ, k)) for k in summ.__dataclass_fields__}
+    atomic_write(out / "sweep.npz", lambda t: np.savez(t, x0s=x0s, **arrays))
+    empirical = {
+        "runs": int(len(x0s)),
+        "collisions": int(collided.sum()),
+        "ultimate_bound": float(ub[~collided].max()) if (~collided).any() else None,
+        "worst_steady_state_error_m": float(np.abs(np.asarray(summ.steady_state_error_m))[
+            ~collided].max()) if (~collided).any() else None,
+    }  # fmt: skip
+    if empirical["ultimate_bound"] is None:
+        empirical["message"] = (
+            "every run collided: no ultimate bound; shrink the initial region or lower the gain"
+        )
+    theo_b = theory["ultimate_bound"]
+    emp_b = empirical["ultimate_bound"]
+    if emp_b is None:
+        comparison = "no empirical bound (every run collided)"
+    elif theo_b is None:
+        comparison = (
+            f"the theorem's bound is not established inside the measured domain (radius "
+            f"{theory['domain_radius']:.1f}): the ball where dV/dt may be positive reaches r = "
+            f"{theory['radius']:.1f}; the empirical bound {emp_b:.2f} is inside it trivially"
+        )
+    else:
+        comparison = (
+            f"empirical {emp_b:.2f} {'<=' if emp_b <= theo_b else '>'} theoretical {theo_b:.2f}"
+        )
+    failing = [r["name"] for r in rows if not r["passed"]]
+    report = {
+        "settings": {**dataclasses.asdict(cfg), "streets": list(streets)},
+        "checkpoint": info,
+        "warning": warn,
+        "assumptions": rows,
+        "failing_assumptions": failing,
+        "lemma1": lemma,
+        "theorem2": theory,
+        "empirical": empirical,
+        "comparison": comparison,
+        "seconds": time.perf_counter() - t0,
+    }
+    _plot_assumptions(curves, k, out / "assumptions.png", kind)
+    _plot_uub(curves, u_star, theory, x0s, summ, dyn, out / "uub.png")
+    report = json_ready(report)
+    atomic_write(out / "report.json", lambda t: Path(t).write_text(json.dumps(report, indent=1)))
+    atomic_write(out / "report.md", lambda t: Path(t).write_text(markdown(report)))
+    return report
+
+
+def _plot_assumptions(curves, k, path, kind):
+    x2 = curves.x2
+    fig, ax = plt.subplots(2, 3, figsize=(13, 7))
+    ax = ax.ravel()
+    for i, name in enumerate(curves.streets):
+        lw = 2.0 if i == k else 0.8
+        ax[0].plot(x2, curves.norm_plain[i], lw=lw, label=name)
+        ax[1].plot(x2, curves.dev[i] / np.maximum(curves.norm_plain[i], 1e-9), lw=lw)
+        ax[2].plot(x2, np.sign(x2) * np.sign(curves.sum_gen[i]), lw=lw)
+        ax[3].plot(x2, curves.norm_plain[i] ** 2, lw=lw)
+        ax[4].plot(x2, curves.eps1[i], lw=lw)
+    ax[2].plot(x2, np.sign(x2) * np.sign(curves.sum_plain[k]), "k:", lw=1, label="plain")
+    u_star = curves.u_star_gen[k] if kind == "generalized" else curves.u_star_plain[k]
+    u_hat = curves.u_hat_gen[k] if kind == "generalized" else curves.u_hat_plain[k]
+    ax[5].plot(x2, u_star, label="u* (exact)")
+    ax[5].plot(x2, u_hat, label="u (learned)")
+    titles = [
+        "A2: ||h(x2)||", "A1: ||h - mean h|| / ||h||", "A3: sign agreement (+1 = holds)",
+        "A4/A5: ||h||^2", "A6: ||ȳ - ŷ̄||_2", f"control, {kind} error (N)",
+    ]  # fmt: skip
+    for a, t in zip(ax, titles, strict=True):
+        a.set_title(t, fontsize=9)
+        a.set_xlabel("x2 = s̄ - s (m)")
+        a.axvline(0, color="k", lw=0.5)
+    ax[0].legend(fontsize=7)
+    ax[2].legend(fontsize=7)
+    ax[5].legend(fontsize=7)
+    fig.tight_layout()
+    atomic_write(path, lambda t: fig.savefig(t, format="png", dpi=100))
+    plt.close(fig)
+
+
+def _plot_uub(curves, u_star, theory, x0s, summ, dyn, path):
+    x2 = np.sort(curves.x2)
+    order = np.argsort(curves.x2)
+    x3 = np.linspace(-15, 15, 241)
+    X2, X3 = np.meshgrid(x2, x3)
+    phi, _ = bound_terms((X2, X3), u_star[order], theory["eps2_N"], dyn.m2, dyn.alpha2,
+                         theory["w3"])  # fmt: skip
+    fig, ax = plt.subplots(figsize=(7, 5))
+    ax.contourf(X2, X3, (phi > 0).astype(float), levels=[0.5, 1.5], colors=["#f4c7c3"])
+    ax.contour(X2, X3, phi, levels=[0.0], colors="r", linewidths=0.8)
+    t = np.linspace(0, 2 * np.pi, 200)
+    circles = (
+        (theory["radius"], "r--", "r (dV/dt <= 0 outside)"),
+        (theory["ultimate_bound"], "b-", "theoretical ultimate bound"),
+    )
+    for r, style, lbl in circles:
+        if r is not None:
+            ax.plot(r * np.cos(t), r * np.sin(t), style, label=f"{lbl}: {r:.2f}")
+    ub = np.asarray(summ.ultimate_bound_state)
+    col = np.asarray(summ.collided)
+    sc = ax.scatter(x0s[:, 1], x0s[:, 2], c=np.where(col, np.nan, ub), s=18, cmap="viridis")
+    fig.colorbar(sc, label="empirical tail sup ||(x2, x3)|| per initial state")
+    if (~col).any():
+        e = float(ub[~col].max())
+        ax.plot(e * np.cos(t), e * np.sin(t), "g-", label=f"empirical ultimate bound: {e:.2f}")
+    ax.set_xlim(x2[0], x2[-1])
+    ax.set_ylim(-15, 15)
+    ax.set_xlabel("x2 = s̄ - s (m)")
+    ax.set_ylabel("x3 = v̄ - v2 (m/s)")
+    ax.set_title("Theorem 2: shaded where the bound allows dV/dt > 0", fontsize=9)
+    ax.legend(fontsize=7, loc="lower left")
+    fig.tight_layout()
+    atomic_write(path, lambda t: fig.savefig(t, format="png", dpi=100))
+    plt.close(fig)
+
+
+def markdown(r: dict) -> str:
+    s = r["settings"]
+    lines = [
+        f"# jaxpix analysis: s̄ = {s['sbar']:g} m, {s['leader']} leader, {s['street']}",
+        "",
+        f"Synthesizer: {r['checkpoint'].get('name')} ({r['checkpoint'].get('size')} px), "
+        f"controller: {s['controller']}, gain K = {s['gain']:g}. Generated in "
+        f"{r['seconds']:.0f} s.",
+        "",
+    ]
+    if r["warning"]:
+        lines += [f"**Warning:** {r['warning']}.", ""]
+    lines += ["## Assumptions", "", "| assumption | value | threshold | verdict | measure |",
+              "|---|---|---|---|---|"]  # fmt: skip
+    for a in r["assumptions"]:
+        verdict = "pass" if a["passed"] else "**fail**"
+        lines.append(
+            f"| {a['name']} | {a['value']:.4g} | {a['threshold']:.4g} | {verdict} | {a['detail']} |"
+        )
+    lines += ["", "![assumptions](assumptions.png)", "", "## Lemma 1 (static output feedback)", ""]
+    lem = r["lemma1"]
+    if "numerical" in lem:
+        n = lem["numerical"]
+        ev = ", ".join(f"{e[0]:.4g}{e[1]:+.4g}i" for e in n["eigenvalues"])
+        u = lem["unequal_ratios"]
+        lines += [
+            f"c = {lem['c_per_m']:.4g} per m (from A5). Numerical solution (Levenberg-Marquardt "
+            f"on the Riccati equation, the kernel condition and G2 = 0): Riccati residual "
+            f"{n['riccati_residual']:.2e}, kernel residual {n['kernel_residual']:.2e}, "
+            f"P >= 0: {n['psd']} (min eigenvalue {n['min_eigenvalue_P']:.4g}).",
+            "",
+            f"Static output feedback u = {n['gain_N_per_m']:.4g} x2 (N per m of spacing error); "
+            f"closed-loop eigenvalues {ev}; stable: {n['stable']}.",
+            "",
+            f"Appendix closed form vs numerical (max relative difference in P): "
+            f"{lem['closed_form_vs_numerical']:.2e} at equal α/m; with α1/m1 ≠ α2/m2 "
+            f"({u['alpha1, m1, alpha2, m2']}): corrected closed form "
+            f"{u['closed_form_vs_numerical']:.2e}, printed formula "
+            f"{u['printed_vs_numerical']:.2e} (its Riccati residual "
+            f"{u['printed_riccati_residual']:.3g}: the printed p11 has m1/α1 + m1/α1 where the "
+            f"equations give m1/α1 + m2/α2).",
+        ]
+    else:
+        lines.append("A5 gave c = 0: Lemma 1 does not apply.")
+    t = r["theorem2"]
+    e = r["empirical"]
+    fmt = lambda v: "not established" if v is None else f"{v:.3g}"  # noqa: E731
+    lines += [
+        "",
+        "## Theorem 2 (ultimate bound)",
+        "",
+        f"ε2 = sup |u - u*| = {t['eps2_N']:.4g} N on this street "
+        f"({t['eps2_all_streets_N']:.4g} N over all streets). Lyapunov weights w1 = 1, "
+        f"w2 = {t['w2']:.4g}, w3 = {t['w3']:.4g}, w4 = {t['w4']:.4g}.",
+        "",
+        f"Radius r outside which dV/dt <= 0: {fmt(t['radius'])}; ultimate bound (smallest level "
+        f"set of V containing that ball): {fmt(t['ultimate_bound'])} (grid domain radius "
+        f"{t['domain_radius']:.3g}).",
+        "",
+        f"Empirical: {e['runs']} runs of the learned loop, {e['collisions']} collisions, "
+        f"ultimate bound {fmt(e['ultimate_bound'])}.",
+        "",
+        f"**Comparison:** {r['comparison']}.",
+    ]
+    if r["failing_assumptions"]:
+        lines += ["", "Failing assumptions: " + ", ".join(r["failing_assumptions"]) + "."]
+    lines += ["", "![Theorem 2](uub.png)", ""]
+    return "\n".join(lines)

@@ -1,0 +1,159 @@
+"""The main job, ``jaxpix demo``: the paper end to end from the shipped synthesizer in a few
+minutes on a laptop CPU.
+
+1. Fig. 9: s̄ = 10 and 20 m from s = 10 m with the paper's gain, oracle and learned
+   reference, on a training and a held-out street (``fig9.png``, ``fig9.md``);
+2. the theory for s̄ = 10 m: assumptions A1-A6, Lemma 1, Theorem 2 against a vmapped sweep
+   of the learned loop (``analysis/report.md``, figures);
+3. a heatmap of the sweep's steady-state error (``sweep.png``);
+4. an animation of the learned loop: camera, synthesized reference, error image
+   (``loop.gif``);
+5. ``report.md`` tying them together, and ``demo.json``.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+import jaxpix as jp  # noqa: E402
+from analysis import fig9  # noqa: E402
+from analysis.analyze import AnalyzeSettings, analyze  # noqa: E402
+from analysis.animation import animate_run  # noqa: E402
+from analysis.runs import json_ready  # noqa: E402
+from jaxpix.images import atomic_write  # noqa: E402
+
+DEMO_CASES = (("downtown", "red"), ("harbour", "blue"))
+
+
+def demo(
+    out_dir,
+    *,
+    checkpoint=None,
+    duration: float = 40.0,
+    fps: float = 20.0,
+    grid=(7, 7),
+    quick: bool = False,
+    progress: bool = True,
+) -> dict:
+    """Run the demo into ``out_dir``; ``quick`` shrinks every horizon and grid (for tests)."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    timings = {}
+    if quick:
+        duration, fps, grid = 2.0, 5.0, (2, 2)
+
+    # 1. Fig. 9
+    t = time.perf_counter()
+    rows = fig9.run(out, duration=duration, fps=fps, cases=DEMO_CASES, checkpoint=checkpoint,
+                    progress=progress)  # fmt: skip
+    timings["fig9_s"] = time.perf_counter() - t
+
+    # 2. the theory, with its sweep
+    t = time.perf_counter()
+    settings = AnalyzeSettings(
+        sbar=10.0, street="harbour", leader="red", grid=grid,
+        duration=duration / 2, fps=fps / 2, checkpoint=checkpoint,
+        s_step=1.0 if quick else 0.25,
+    )  # fmt: skip
+    report = analyze(out / "analysis", settings, progress=progress)
+    timings["analyze_s"] = time.perf_counter() - t
+
+    # 3. the sweep heatmap comes from analyze's sweep (re-plotted from report.json's grid)
+    _sweep_heatmap(out / "analysis" / "sweep.npz", out / "sweep.png", settings)
+
+    # 4. the animation of one learned run (s̄ = 10 m, held-out street)
+    t = time.perf_counter()
+    synth = jp.load_synthesizer(checkpoint)
+    camera = jp.Camera(width=synth.config.size, height=synth.config.size)
+    scene = jp.Scene(camera, jp.get_street("harbour"), jp.get_leader("blue"))
+    dyn = jp.CarFollowing(sbar=10.0)
+    ctrl = jp.PixelController(jp.PAPER_GAIN, "generalized")
+    ref = jp.LearnedReference(synth, background="synth")
+    traj = jp.simulate(scene, dyn, ctrl, dyn.state(10.0, 0.0, 0.0), reference=ref,
+                       config=jp.SimConfig(duration=duration, fps=fps))  # fmt: skip
+    animate_run(scene, dyn, ctrl, ref, traj, out / "loop.gif")
+    timings["animation_s"] = time.perf_counter() - t
+    timings["total_s"] = time.perf_counter() - t0
+
+    summary = {"fig9": rows, "analysis": report, "timings": timings}
+    summary = json_ready(summary)
+    atomic_write(out / "demo.json", lambda p: Path(p).write_text(json.dumps(summary, indent=1)))
+    atomic_write(out / "report.md", lambda p: Path(p).write_text(_markdown(summary, duration)))
+    return summary
+
+
+def _sweep_heatmap(npz: Path, path: Path, settings: AnalyzeSettings) -> None:
+    d = np.load(npz)
+    n2, n3 = settings.grid
+    err = np.where(d["collided"], np.nan, d["steady_state_error_m"]).reshape(n2, n3)
+    fig, ax = plt.subplots(figsize=(6, 4.5))
+    im = ax.imshow(
+        err.T, origin="lower", aspect="auto", cmap="coolwarm",
+        extent=[*settings.x2_range, *settings.x3_range],
+    )  # fmt: skip
+    fig.colorbar(im, label="steady-state spacing error (m); blank = collision")
+    ax.set_xlabel("initial x2 = s̄ - s (m)")
+    ax.set_ylabel("initial x3 = v̄ - v2 (m/s)")
+    ax.set_title(f"learned loop, s̄ = {settings.sbar:g} m, {settings.street}", fontsize=9)
+    fig.tight_layout()
+    atomic_write(path, lambda t: fig.savefig(t, format="png", dpi=100))
+    plt.close(fig)
+
+
+def _markdown(s: dict, duration: float) -> str:
+    a = s["analysis"]
+    lines = [
+        "# jaxpix demo: feedback from pixels",
+        "",
+        f"Ran in {s['timings']['total_s']:.0f} s "
+        + "(" + ", ".join(f"{k[:-2]} {v:.0f} s" for k, v in s["timings"].items()
+                          if k != "total_s") + ").",
+        "",
+        f"## Fig. 9: closed loop from pixels ({duration:g} s, paper's gain)",
+        "",
+        fig9.markdown(s["fig9"]),
+        "![Fig. 9](fig9.png)",
+        "",
+        "## The theory, s̄ = 10 m (details: [analysis/report.md](analysis/report.md))",
+        "",
+        "| assumption | value | threshold | verdict |",
+        "|---|---|---|---|",
+    ]  # fmt: skip
+    for r in a["assumptions"]:
+        v = "pass" if r["passed"] else "**fail**"
+        lines.append(f"| {r['name']} | {r['value']:.4g} | {r['threshold']:.4g} | {v} |")
+    lem, th, em = a["lemma1"], a["theorem2"], a["empirical"]
+    if "numerical" in lem:
+        n = lem["numerical"]
+        lines += [
+            "",
+            f"Lemma 1: c = {lem['c_per_m']:.4g}; static output feedback u = "
+            f"{n['gain_N_per_m']:.4g} x2, Riccati residual {n['riccati_residual']:.1e}, "
+            f"P >= 0: {n['psd']}, closed loop stable: {n['stable']}.",
+        ]
+    fmt = lambda v: "not established" if v is None else f"{v:.3g}"  # noqa: E731
+    lines += [
+        "",
+        f"Theorem 2: ε2 = {th['eps2_N']:.4g} N, r = {fmt(th['radius'])}, theoretical ultimate "
+        f"bound {fmt(th['ultimate_bound'])}; empirical bound {fmt(em['ultimate_bound'])} over "
+        f"{em['runs']} runs ({em['collisions']} collisions). {a['comparison']}.",
+        "",
+        "![Theorem 2](analysis/uub.png)",
+        "",
+        "![sweep](sweep.png)",
+        "",
+        "## The learned loop, frame by frame",
+        "",
+        "![loop](loop.gif)",
+        "",
+    ]
+    return "\n".join(lines)

@@ -1,0 +1,85 @@
+"""The shipped synthesizer checkpoint, and loading any trained one as a ``Synthesizer``.
+
+A training directory (``jaxpix train -o DIR``) holds parameters, optimizer state and step;
+``export_synthesizer`` keeps only the parameters (a third of the size) and the network config,
+as an orbax checkpoint. The default one ships inside the package (``jaxpix/assets``) and
+``load_synthesizer()`` loads it; ``load_synthesizer(DIR)`` loads either kind of directory.
+"""
+
+from __future__ import annotations
+
+import functools
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+
+from jaxpix.checkpoints import restore_raw, save_checkpoint
+from jaxpix.errors import JaxpixError
+from jaxpix.synthesizer import FlowNet, SynthConfig, Synthesizer
+
+DEFAULT_CHECKPOINT = Path(__file__).parent / "assets" / "synth-default"
+
+
+def _synth_config(meta: dict, directory) -> SynthConfig:
+    try:
+        return SynthConfig(
+            size=int(meta["size"]),
+            width_mult=float(meta["width_mult"]),
+            name=str(meta.get("name", "custom")),
+        )
+    except (KeyError, TypeError, ValueError):
+        raise JaxpixError(
+            f"checkpoint in {str(directory)!r} has config {meta}, not a synthesizer's; "
+            "give a directory written by `jaxpix train` or `export_synthesizer`"
+        ) from None
+
+
+@functools.lru_cache(maxsize=8)
+def _load(directory: str) -> tuple[Synthesizer, int, dict]:
+    state, step, meta = restore_raw(directory)
+    config = _synth_config(meta, directory)
+    params = state if meta.get("kind") == "params" else state.get("params")
+    x = jnp.zeros((1, config.size, config.size, 3))
+    like = jax.eval_shape(FlowNet(config).init, jax.random.key(0), x, jnp.zeros((1,)))
+    try:
+        params = jax.tree_util.tree_map(lambda a, b: jnp.asarray(b, a.dtype), like, params)
+        ok = all(
+            a.shape == b.shape
+            for a, b in zip(jax.tree.leaves(like), jax.tree.leaves(params), strict=True)
+        )
+    except (ValueError, TypeError, AttributeError):
+        ok = False
+    if not ok:
+        raise JaxpixError(
+            f"parameters in {str(directory)!r} do not fit the network of config {meta}; "
+            "the checkpoint is damaged or from another version"
+        )
+    return Synthesizer(config, params), step, meta
+
+
+def load_synthesizer(directory=None) -> Synthesizer:
+    """The synthesizer in ``directory`` (an exported or a training checkpoint), or the shipped
+    default when ``directory`` is None. Cached: loading twice returns the same object."""
+    path = DEFAULT_CHECKPOINT if directory is None else Path(directory)
+    return _load(str(path.absolute()))[0]
+
+
+def checkpoint_info(directory=None) -> dict:
+    """The saved config (and training description) of a synthesizer checkpoint."""
+    path = DEFAULT_CHECKPOINT if directory is None else Path(directory)
+    _, step, meta = _load(str(path.absolute()))
+    return {**meta, "step": step}
+
+
+def export_synthesizer(train_dir, out_dir, *, data: dict | None = None) -> Path:
+    """Write the parameters of the newest checkpoint in ``train_dir`` (with its config and,
+    optionally, a description of its training data) to ``out_dir`` as a params-only
+    checkpoint."""
+    synth, step, meta = _load(str(Path(train_dir).absolute()))
+    out_meta = {**meta, "kind": "params", "trained_steps": step}
+    if data is not None:
+        out_meta["data"] = data
+    save_checkpoint(out_dir, step, synth.params, out_meta, max_to_keep=1)
+    _load.cache_clear()
+    return Path(out_dir)

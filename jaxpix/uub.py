@@ -1,0 +1,113 @@
+"""Theorem 2 made computable: the ultimate bound of the learned loop from a measured ε2.
+
+On the decoupled subsystem (x2, x3) (the leader at its cruise speed, the steady force fed
+forward) with ``u = vec(K)^T vec(ŷ̄ - y)`` and ``u*(x2) = vec(K)^T vec(H(x2))``, the proof uses
+
+    V = w1 x2^2 + w2 x2 x3 + w3 x3^2 + w4 ∫_0^x2 u*(z) dz,
+    w2 = -2 (m2/α2) w1,  w4 = 2 w3 / m2,  w3 > (m2/α2)^2 w1,
+
+and bounds, with |u - u*| <= ε2,
+
+    dV/dt <= Φ = -|x3| ((2 (α2/m2) w3 - 2 (m2/α2) w1) |x3| - 2 (w3/m2) ε2)
+                 - 2 (w1/α2) |x2| (|u*(x2)| - ε2).
+
+``theorem2`` evaluates Φ on a grid over the measured x2 range and ``|x3| <= x3_max``: the
+radius r outside which Φ <= 0, the level ``max V`` over the ball of radius r, and the ultimate
+bound, the largest ||(x2, x3)|| on that level set (scanning w3/w1 for the smallest). Every
+quantity is on the grid, so a bound is only as good as the grid's resolution; where the sets
+reach the grid's edge, the bound is reported as not established (None) rather than guessed.
+V scales with w1, so w1 = 1.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from jaxpix.errors import JaxpixError
+
+
+def _cumint(x, f):
+    """∫_0^x f on a sorted grid containing values on both sides of 0 (trapezoids)."""
+    F = np.concatenate([[0.0], np.cumsum(0.5 * (f[1:] + f[:-1]) * np.diff(x))])
+    return F - np.interp(0.0, x, F)
+
+
+def bound_terms(x2g, u_star, eps2, m2, alpha2, w3):
+    """Φ and V on the grid (x2 along axis 1 of the inputs' meshgrid), w1 = 1."""
+    X2, X3 = x2g
+    a = alpha2 / m2
+    ax3 = np.abs(X3)
+    phi = -ax3 * ((2 * a * w3 - 2 / a) * ax3 - 2 * (w3 / m2) * eps2)
+    phi = phi - 2 / alpha2 * np.abs(X2) * (np.abs(u_star)[None] - eps2)
+    w2, w4 = -2 / a, 2 * w3 / m2
+    integral = _cumint(X2[0], u_star)
+    V = X2**2 + w2 * X2 * X3 + w3 * X3**2 + w4 * integral[None]
+    return phi, V
+
+
+def theorem2(
+    x2,
+    u_star,
+    eps2: float,
+    *,
+    m2: float,
+    alpha2: float,
+    x3_max: float = 15.0,
+    n3: int = 301,
+    kappas=None,
+) -> dict:
+    """Theoretical radius and ultimate bound (metres, m/s combined as ||(x2, x3)||) from the
+    exact control ``u_star`` (N) sampled at ``x2`` (m) and ``eps2`` (N). ``kappas``: the values
+    of w3 / (m2/α2)^2 scanned (all > 1)."""
+    x2 = np.asarray(x2, float)
+    u_star = np.asarray(u_star, float)
+    order = np.argsort(x2)
+    x2, u_star = x2[order], u_star[order]
+    if x2.ndim != 1 or x2.size < 5 or not (x2[0] < 0 < x2[-1]):
+        raise JaxpixError("x2 must be a grid of at least 5 values on both sides of 0 (metres)")
+    if not (np.isfinite(eps2) and eps2 >= 0):
+        raise JaxpixError(f"eps2 must be a finite force >= 0 N, got {eps2}")
+    if not np.all(np.isfinite(u_star)):
+        raise JaxpixError("u_star has non-finite values; check the error curves")
+    kappas = np.geomspace(1.05, 400.0, 40) if kappas is None else np.asarray(kappas, float)
+    if np.any(kappas <= 1):
+        raise JaxpixError("every kappa = w3 / (m2/α2)^2 must exceed 1 (Theorem 2's condition)")
+    x3 = np.linspace(-x3_max, x3_max, n3)
+    X2, X3 = np.meshgrid(x2, x3)
+    R = np.hypot(X2, X3)
+    # the largest ball inside the grid (the domain where the bound is evaluated)
+    r_dom = min(-x2[0], x2[-1], x3_max)
+    entries = []
+    for kappa in kappas:
+        w3 = kappa * (m2 / alpha2) ** 2
+        phi, V = bound_terms((X2, X3), u_star, eps2, m2, alpha2, w3)
+        bad = phi > 0
+        r = float(R[bad].max()) if bad.any() else 0.0
+        entry = {"kappa": float(kappa), "w3": float(w3), "r": r, "level": None, "bound": None}
+        if r < r_dom:
+            level = float(V[R <= max(r, 1e-9)].max()) if r > 0 else 0.0
+            inside = V <= level
+            edge = np.zeros_like(inside)
+            edge[[0, -1], :] = True
+            edge[:, [0, -1]] = True
+            if not (inside & edge).any():  # the level set closes inside the grid
+                entry["level"] = level
+                entry["bound"] = float(R[inside].max()) if r > 0 else 0.0
+        entries.append(entry)
+    closed = [e for e in entries if e["bound"] is not None]
+    best = min(closed, key=lambda e: e["bound"]) if closed else min(entries, key=lambda e: e["r"])
+    a = alpha2 / m2
+    w3 = best["w3"]
+    return {
+        "eps2_N": float(eps2),
+        "w1": 1.0,
+        "w2": -2.0 / a,
+        "w3": w3,
+        "w4": 2.0 * w3 / m2,
+        "kappa": best["kappa"],
+        "radius": best["r"],
+        "level": best["level"],
+        "ultimate_bound": best["bound"],
+        "domain_radius": float(r_dom),
+        "established": best["bound"] is not None,
+    }

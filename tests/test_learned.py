@@ -1,0 +1,220 @@
+"""A trained synthesizer as a pytree: export and load, the learned reference in the closed
+loop, ``jaxpix synth``, the open-loop quality measures."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxpix as jp
+from jaxpix import cli
+from jaxpix.checkpoints import save_checkpoint
+from jaxpix.dataset import DataConfig
+from jaxpix.stability import nearest_root
+from jaxpix.synthesizer import FlowNet
+
+TINY = jp.SynthConfig(size=16, width_mult=0.25, name="tiny")
+CAM = jp.Camera(width=16, height=16)
+
+
+def _synth(zero_head=True, seed=0):
+    x = jnp.zeros((1, 16, 16, 3))
+    params = FlowNet(TINY, zero_head=zero_head).init(jax.random.key(seed), x, jnp.zeros((1,)))
+    return jp.Synthesizer(TINY, params)
+
+
+@pytest.fixture(scope="module")
+def exported(tmp_path_factory):
+    """A random-flow tiny network saved as an exported (params-only) checkpoint."""
+    out = tmp_path_factory.mktemp("synth")
+    synth = _synth(zero_head=False)
+    meta = {"config": "tiny", "size": 16, "width_mult": 0.25, "name": "tiny", "kind": "params"}
+    save_checkpoint(out, 7, synth.params, meta)
+    return out, synth
+
+
+def test_load_exported_and_training_checkpoints(exported, tmp_path):
+    out, synth = exported
+    loaded = jp.load_synthesizer(out)
+    assert loaded.config == TINY and jp.checkpoint_info(out)["step"] == 7
+    img = jax.random.uniform(jax.random.key(3), (16, 16, 3))
+    f = jax.jit(lambda s, x: s(x, 15.0))
+    np.testing.assert_array_equal(f(loaded, img), f(synth, img))
+    # a training directory (params + optimizer state) loads, and exports to the same network
+    from train.loop import train
+
+    data = DataConfig(
+        streets=("downtown",), colours=("red",), sbars=(10.0,), s_first=8.0, s_last=12.0,
+        s_step=2.0, size=16,
+    )  # fmt: skip
+    train(tmp_path / "run", config="tiny", steps=2, batch=2, data=data, progress=False)
+    trained = jp.load_synthesizer(tmp_path / "run")
+    jp.export_synthesizer(tmp_path / "run", tmp_path / "export")
+    again = jp.load_synthesizer(tmp_path / "export")
+    assert jp.checkpoint_info(tmp_path / "export")["kind"] == "params"
+    np.testing.assert_array_equal(f(trained, img), f(again, img))
+
+
+def test_load_errors(tmp_path, exported):
+    with pytest.raises(jp.JaxpixError, match="no checkpoint"):
+        jp.load_synthesizer(tmp_path / "nowhere")
+    # parameters that do not fit the config they claim
+    bad = tmp_path / "bad"
+    meta = {"config": "x", "size": 32, "width_mult": 0.25, "name": "x", "kind": "params"}
+    save_checkpoint(bad, 1, exported[1].params, meta)
+    with pytest.raises(jp.JaxpixError, match="do not fit"):
+        jp.load_synthesizer(bad)
+    # a checkpoint that is not a synthesizer's
+    other = tmp_path / "other"
+    save_checkpoint(other, 1, {"a": jnp.zeros(3)}, {"gain": 1.0})
+    with pytest.raises(jp.JaxpixError, match="not a synthesizer"):
+        jp.load_synthesizer(other)
+    # image size mismatch between the network and the camera
+    with pytest.raises(jp.JaxpixError, match="16x16 images"):
+        _synth().check(jp.Camera(width=32, height=32))
+
+
+def test_shipped_checkpoint_loads_and_synthesizes():
+    synth = jp.load_synthesizer()
+    info = jp.checkpoint_info()
+    assert info["kind"] == "params" and synth.config.size == info["size"]
+    size_mb = sum(f.stat().st_size for f in jp.DEFAULT_CHECKPOINT.rglob("*") if f.is_file()) / 1e6
+    assert size_mb <= 20.0
+    cam = jp.Camera(width=synth.config.size, height=synth.config.size)
+    y = jax.jit(jp.render)(cam, jp.get_street("harbour"), jp.get_leader(), 15.0)
+    hat = jax.jit(lambda s, y: s(y, 15.0))(synth, y)
+    # at s = sbar the reference is the camera image itself; the network must nearly copy it
+    assert hat.shape == y.shape and float(jnp.abs(hat - y).mean()) < 0.01
+
+
+def test_identity_synthesizer_gives_zero_plain_control():
+    """With a zero flow, ŷ̄ = y: the plain error vanishes, so the learned loop must equal the
+    uncontrolled car-following dynamics (LinearFeedback with zero gain)."""
+    scene = jp.Scene(CAM, jp.get_street("downtown"), jp.get_leader("red"))
+    dyn = jp.CarFollowing(sbar=10.0, feedforward=True)
+    x0 = dyn.state(14.0, 2.0, 0.0)
+    cfg = jp.SimConfig(duration=1.0, fps=10.0)
+    ref = jp.LearnedReference(_synth(), background="render")
+    traj = jp.simulate(scene, dyn, jp.PixelController(jp.PAPER_GAIN), x0, reference=ref, config=cfg)
+    free = jp.simulate(scene, dyn, jp.LinearFeedback((0.0, 0.0, 0.0)), x0, config=cfg)
+    np.testing.assert_allclose(traj.u, 0.0, atol=1e-6)
+    np.testing.assert_allclose(traj.x, free.x, atol=1e-5)
+
+
+def test_learned_loop_vmaps_and_differentiates():
+    scene = jp.Scene(CAM, jp.get_street("dusk"), jp.get_leader("blue"))
+    dyn = jp.CarFollowing(sbar=10.0)
+    cfg = jp.SimConfig(duration=0.5, fps=10.0)
+    ref = jp.LearnedReference(_synth(zero_head=False), s0=40.0, background="synth")
+    ctrl = jp.PixelController(jp.PAPER_GAIN, "generalized")
+
+    def final_spacing(gain, x0):
+        c = jp.PixelController(gain, "generalized")
+        return jp.simulate(scene, dyn, c, x0, reference=ref, config=cfg).spacing[-1]
+
+    x0s = jnp.stack([dyn.state(s, 0.0, 0.0) for s in (8.0, 12.0)])
+    one = jax.jit(final_spacing)
+    batch = jax.jit(jax.vmap(final_spacing, in_axes=(None, 0)))(ctrl.gain, x0s)
+    np.testing.assert_allclose(batch, [one(ctrl.gain, x) for x in x0s], rtol=1e-5)
+    # a small gain keeps the force inside its limits (a clipped force has zero gradient)
+    g = jax.jit(jax.grad(final_spacing))(jnp.float32(5.0), x0s[1])
+    assert np.isfinite(float(g)) and float(g) != 0.0
+    # the learned reference's checks run at the API boundary
+    with pytest.raises(jp.JaxpixError, match="background source"):
+        jp.simulate(
+            scene, dyn, ctrl, x0s[0], reference=jp.LearnedReference(_synth(), background="x")
+        )
+    with pytest.raises(jp.JaxpixError, match="16x16 images"):
+        big = jp.Scene(jp.Camera(width=32, height=32), scene.street, scene.leader)
+        jp.simulate(big, dyn, ctrl, x0s[0], reference=ref)
+
+
+def test_nearest_root_against_analytic():
+    s = np.linspace(0.0, 10.0, 41)
+    r = (s - 3.1) * (s - 7.3)
+    assert nearest_root(s, r, 8.0) == pytest.approx(7.3, abs=0.02)
+    assert nearest_root(s, r, 2.0) == pytest.approx(3.1, abs=0.02)
+    assert nearest_root(s, r + 100.0, 5.0) is None
+    assert nearest_root(s, s - 2.5, 0.0) == 2.5  # exact zero on the grid
+
+
+def test_openloop_identity_equals_copy_baseline():
+    from analysis.openloop import evaluate
+
+    case = {"split": "t", "street": "downtown", "colour": "red", "position": 0.0}
+    rows, _ = evaluate(
+        _synth(), cases=[case], sbars=(10.0,), s_grid=np.arange(6.0, 16.0, 2.0), progress=False
+    )
+    (row,) = rows
+    assert row["l1"] == pytest.approx(row["copy_l1"], rel=1e-5) and row["l1"] > 0
+    assert row["psnr_db"] == pytest.approx(row["copy_psnr_db"], rel=1e-5)
+
+
+def test_cli_synth_and_export(tmp_path, exported, capsys):
+    out, _ = exported
+    view, sheet = tmp_path / "v.png", tmp_path / "s.png"
+    argv = ["synth", "--checkpoint", str(out), "--spacing", "20", "--sbar", "10"]
+    assert cli.main([*argv, "-o", str(view), "--sheet", str(sheet), "--scale", "1"]) == 0
+    from PIL import Image
+
+    assert Image.open(view).size == (16, 16) and Image.open(sheet).size[0] > 64
+    assert "PSNR" in capsys.readouterr().out
+    assert cli.main([*argv[:3], "--sbar", "-1", "-o", str(view)]) == 2
+    assert "--sbar must be a positive" in capsys.readouterr().err
+    assert cli.main(["synth", "--checkpoint", str(tmp_path / "none")]) == 2
+    assert "no checkpoint" in capsys.readouterr().err
+
+
+def test_analyze_report_has_every_number_and_no_nan(tmp_path, exported):
+    import json
+    import warnings
+
+    from analysis.analyze import AnalyzeSettings, analyze
+
+    out, _ = exported
+    settings = AnalyzeSettings(
+        sbar=35.0, street="dusk", leader="white", streets=("downtown", "dusk"), s_step=1.0,
+        grid=(2, 2), duration=1.0, fps=5.0, checkpoint=str(out),
+    )  # fmt: skip
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        report = analyze(tmp_path / "a", settings, progress=False)
+    assert any("5 m above the trained range" in str(w.message) for w in caught)
+    text = (tmp_path / "a" / "report.json").read_text()
+    assert "NaN" not in text and "Infinity" not in text
+    saved = json.loads(text)
+    names = [a["name"][:2] for a in saved["assumptions"]]
+    assert names == ["A1", "A2", "A3", "A3", "A4", "A5", "A6"]
+    lemma = saved["lemma1"]
+    assert lemma["numerical"]["riccati_residual"] < 1e-6 and lemma["numerical"]["psd"]
+    assert saved["theorem2"]["eps2_N"] >= 0 and saved["empirical"]["runs"] == 4
+    assert report["comparison"] and (tmp_path / "a" / "report.md").stat().st_size > 500
+    for fig in ("assumptions.png", "uub.png"):
+        assert (tmp_path / "a" / fig).stat().st_size > 1000
+
+
+def test_analyze_every_run_collides(tmp_path, exported):
+    from analysis.analyze import AnalyzeSettings, analyze
+
+    settings = AnalyzeSettings(
+        sbar=10.0, streets=("harbour",), s_step=1.0, grid=(2, 1), x2_range=(8.0, 8.5),
+        x3_range=(-12.0, -12.0), duration=2.0, fps=5.0, checkpoint=str(exported[0]),
+    )  # fmt: skip
+    report = analyze(tmp_path / "c", settings, progress=False)
+    assert report["empirical"]["collisions"] == 2
+    assert report["empirical"]["ultimate_bound"] is None
+    assert "every run collided" in report["empirical"]["message"]
+    assert "NaN" not in (tmp_path / "c" / "report.json").read_text()
+
+
+def test_demo_quick_writes_everything(tmp_path, exported):
+    from analysis.demo import demo
+
+    summary = demo(tmp_path / "d", checkpoint=str(exported[0]), quick=True, progress=False)
+    for name in ("report.md", "demo.json", "fig9.png", "sweep.png", "loop.gif",
+                 "analysis/report.md"):  # fmt: skip
+        assert (tmp_path / "d" / name).stat().st_size > 100, name
+    from PIL import Image
+
+    assert Image.open(tmp_path / "d" / "loop.gif").n_frames > 5
+    assert len(summary["fig9"]) == 16  # 2 references x 2 controllers x 2 cases x 2 sbar

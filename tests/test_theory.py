@@ -1,0 +1,116 @@
+"""Lemma 1 (Riccati with the kernel condition), Theorem 2's bound, the assumption checks."""
+
+import numpy as np
+import pytest
+import scipy.linalg
+
+import jaxpix as jp
+from jaxpix.assumptions import ErrorCurves, Thresholds, check_assumptions, locally_quadratic
+from jaxpix.sof import closed_form, matrices, residuals, solve_sof
+from jaxpix.uub import bound_terms, theorem2
+
+EQUAL = (60.0, 1500.0, 60.0, 1500.0)  # alpha1/m1 = alpha2/m2 (the project's cars)
+UNEQUAL = (120.0, 1500.0, 60.0, 1500.0)
+
+
+@pytest.mark.parametrize("params", [EQUAL, UNEQUAL, (30.0, 900.0, 80.0, 2000.0)])
+@pytest.mark.parametrize("c", [0.3, 2.0])
+def test_numerical_sof_solves_the_equations(params, c):
+    sol = solve_sof(*params, c)
+    A, B, C = matrices(*params, c)
+    ric, ker = residuals(sol.P, sol.G, A, B, C)
+    scale = np.abs(sol.P).max()
+    assert np.abs(ric).max() < 1e-7 * max(1.0, scale) and np.abs(ker).max() < 1e-7 * scale
+    assert sol.psd and sol.stable and sol.structure_residual < 1e-6
+    # independent reference: scipy's stabilizing ARE solution for Q = C^T C + G^T G
+    Q = C.T @ C + np.outer(sol.G, sol.G)
+    X = scipy.linalg.solve_continuous_are(A, B, Q, np.eye(1))
+    np.testing.assert_allclose(sol.P, X, rtol=1e-6, atol=1e-6 * scale)
+    # the policy u = (G - B^T P) x is u = |c| x2, and the loop's poles solve
+    # s^2 + (a2/m2) s + |c|/m2 = 0 (plus -a1/m1 for the leader)
+    assert sol.gain == pytest.approx(abs(c), rel=1e-6)
+    a1, m1, a2, m2 = params
+    poles = np.sort_complex(np.concatenate([np.roots([1, a2 / m2, abs(c) / m2]), [-a1 / m1]]))
+    np.testing.assert_allclose(np.sort_complex(sol.eigenvalues), poles, atol=1e-8)
+
+
+def test_closed_form_and_the_printed_typo():
+    for params in (EQUAL, UNEQUAL):
+        num, cf = solve_sof(*params, 0.9), closed_form(*params, 0.9)
+        np.testing.assert_allclose(cf.P, num.P, rtol=1e-6, atol=1e-6)
+        assert cf.riccati_residual < 1e-8
+    # as printed, p11 solves the equations only when alpha1/m1 = alpha2/m2
+    assert closed_form(*EQUAL, 0.9, printed=True).riccati_residual < 1e-8
+    assert closed_form(*UNEQUAL, 0.9, printed=True).riccati_residual > 1e-3
+
+
+def test_sof_bad_input():
+    with pytest.raises(jp.JaxpixError, match="c must be a nonzero"):
+        solve_sof(*EQUAL, 0.0)
+    with pytest.raises(jp.JaxpixError, match="m2 must be a positive"):
+        solve_sof(60.0, 1500.0, 60.0, -1.0, 1.0)
+
+
+def test_theorem2_bound_dominates_the_true_derivative():
+    """Φ bounds dV/dt for every state and every |u - u*| <= ε2 (the proof's inequality)."""
+    m2, alpha2, eps2, k = 1500.0, 60.0, 300.0, 200.0
+    x2 = np.linspace(-20, 20, 401)
+    u_star = k * x2 + 30.0 * np.sin(x2)  # sign-preserving, not linear
+    w3 = 3.0 * (m2 / alpha2) ** 2
+    rng = np.random.default_rng(0)
+    X2 = rng.choice(x2, 500)
+    X3 = rng.uniform(-10, 10, 500)
+    us = np.interp(X2, x2, u_star)
+    u = us + rng.uniform(-eps2, eps2, 500)
+    # dV/dt along dx2 = -x3, dx3 = -(a2/m2) x3 + u/m2 with V's weights (w1 = 1)
+    w2, w4 = -2 * m2 / alpha2, 2 * w3 / m2
+    dx2, dx3 = -X3, -(alpha2 / m2) * X3 + u / m2
+    vdot = (2 * X2 + w2 * X3 + w4 * us) * dx2 + (w2 * X2 + 2 * w3 * X3) * dx3
+    phi, _ = bound_terms((X2[None], X3[None]), us, eps2, m2, alpha2, w3)
+    assert np.all(vdot <= phi[0] + 1e-6 * np.abs(phi[0]).max())
+
+
+def test_theorem2_radius_and_bound():
+    m2, alpha2 = 1500.0, 60.0
+    x2 = np.linspace(-30, 30, 241)
+    exact = theorem2(x2, 500.0 * x2, 0.0, m2=m2, alpha2=alpha2)
+    assert exact["radius"] < 0.3 and exact["established"]  # no synthesis error: tiny ball
+    b1 = theorem2(x2, 500.0 * x2, 200.0, m2=m2, alpha2=alpha2)
+    b2 = theorem2(x2, 500.0 * x2, 400.0, m2=m2, alpha2=alpha2)
+    assert b1["established"] and b2["established"]
+    assert 0 < b1["radius"] < b2["radius"] and b1["ultimate_bound"] < b2["ultimate_bound"]
+    assert b1["ultimate_bound"] >= b1["radius"]  # the level set contains the ball
+    huge = theorem2(x2, 500.0 * x2, 1e6, m2=m2, alpha2=alpha2)
+    assert not huge["established"] and huge["ultimate_bound"] is None
+    with pytest.raises(jp.JaxpixError, match="both sides of 0"):
+        theorem2(np.linspace(1, 5, 9), np.ones(9), 1.0, m2=m2, alpha2=alpha2)
+
+
+def _curves(norm_fn, sum_sign=1.0):
+    s = np.arange(5.5, 30.0, 0.25)
+    sbar = 15.0
+    x2 = sbar - s
+    norm = np.stack([norm_fn(x2), 1.1 * norm_fn(x2)])
+    sums = sum_sign * np.sign(x2) * norm
+    return ErrorCurves(
+        s=s, sbar=sbar, streets=("a", "b"), sum_plain=sums, sum_gen=np.abs(sums) * np.sign(x2),
+        norm_plain=norm, norm_gen=norm, dev=0.05 * norm, u_star_plain=sums, u_star_gen=sums,
+        eps1=np.full_like(norm, 0.01),
+    )  # fmt: skip
+
+
+def test_assumption_checks_on_known_curves():
+    rows = {r["name"]: r for r in check_assumptions(_curves(lambda x2: 0.7 * np.abs(x2)))}
+    assert all(r["passed"] for r in rows.values())
+    assert rows["A1 background invariance"]["value"] == pytest.approx(0.05, rel=1e-6)
+    assert rows["A5 locally quadratic"]["c"] == pytest.approx(0.7 * np.sqrt(0.5 * 1.21 + 0.5), 1e-3)
+    flipped = {r["name"]: r for r in check_assumptions(_curves(np.abs, sum_sign=-1.0))}
+    assert flipped["A3 error direction (plain)"]["value"] == 0.0
+    assert flipped["A3 error direction (generalized)"]["passed"]
+    # a norm that dips away from x2 = 0 breaks A4; a linear ||h||^2 is not quadratic (A5)
+    wavy = {r["name"]: r for r in check_assumptions(_curves(lambda x: np.abs(np.sin(x))))}
+    assert not wavy["A4 monotonic"]["passed"]
+    c, r2 = locally_quadratic(np.linspace(-3, 3, 25), np.sqrt(np.abs(np.linspace(-3, 3, 25))), 3)
+    assert r2 < 0.9
+    with pytest.raises(jp.JaxpixError, match="no spacing"):
+        check_assumptions(_curves(np.abs), Thresholds(delta=100.0))
