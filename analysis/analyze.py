@@ -88,9 +88,11 @@ def analyze(out_dir, settings: AnalyzeSettings | None = None, *, progress: bool 
     else:
         streets = cfg.streets
     dyn = jp.CarFollowing(sbar=cfg.sbar, feedforward=True).check()
-    s_grid = np.arange(5.5, 40.0 + 1e-9, cfg.s_step)
+    # from 2 m (closer than the synthesizer's training data, which starts at 5.5 m) so that
+    # Theorem 2's domain reaches past the swept region on the near side
+    s_grid = np.arange(2.0, 40.0 + 1e-9, cfg.s_step)
     if not (s_grid[0] < cfg.sbar < s_grid[-1]):
-        raise JaxpixError(f"sbar must lie inside the measured spacings (5.5, 40) m, got {cfg.sbar}")
+        raise JaxpixError(f"sbar must lie inside the measured spacings (2, 40) m, got {cfg.sbar}")
 
     # -- assumptions ---------------------------------------------------------------------------
     curves = error_curves(
@@ -140,9 +142,12 @@ def analyze(out_dir, settings: AnalyzeSettings | None = None, *, progress: bool 
     u_star = curves.u_star_gen[k] if kind == "generalized" else curves.u_star_plain[k]
     u_hat = curves.u_hat_gen[k] if kind == "generalized" else curves.u_hat_plain[k]
     eps2 = epsilon2(curves, kind)
-    eps2_street = float(np.max(np.abs(u_hat - u_star)))
+    # ε2 over the swept region (the initial x2 range), as the theorem needs it there
+    region = (curves.x2 >= cfg.x2_range[0]) & (curves.x2 <= cfg.x2_range[1])
+    eps2_street = float(np.max(np.abs(u_hat - u_star)[region]))
     theory = theorem2(curves.x2, u_star, eps2_street, m2=dyn.m2, alpha2=dyn.alpha2)
     theory["eps2_all_streets_N"] = eps2
+    theory["eps2_whole_range_N"] = float(np.max(np.abs(u_hat - u_star)))
 
     # -- empirical bound from a sweep of the learned loop --------------------------------------
     scene = jp.Scene(camera, jp.get_street(cfg.street), leader)
@@ -171,10 +176,17 @@ def analyze(out_dir, settings: AnalyzeSettings | None = None, *, progress: bool 
     if emp_b is None:
         comparison = "no empirical bound (every run collided)"
     elif theo_b is None:
+        fl = theory["x2_floor_m"]
         comparison = (
             f"the theorem's bound is not established inside the measured domain (radius "
-            f"{theory['domain_radius']:.1f}): the ball where dV/dt may be positive reaches r = "
-            f"{theory['radius']:.1f}; the empirical bound {emp_b:.2f} is inside it trivially"
+            f"{theory['domain_radius']:.1f}): dV/dt may be positive out to r = "
+            f"{theory['radius']:.1f}, because the synthesis error ε2 = {theory['eps2_N']:.0f} N "
+            f"is large: the bound needs |x3| >= ε2/α2 = {theory['x3_floor_mps']:.1f} m/s for "
+            f"every choice of weights, and |u*(x2)| >= ε2 only beyond x2 = "
+            f"{'never' if fl[0] is None else f'-{fl[0]:.1f}'} / "
+            f"{'never' if fl[1] is None else f'+{fl[1]:.1f}'} m (A6 holds as an assumption, "
+            f"but its ε is too large for the bound to be informative); the empirical bound "
+            f"{emp_b:.2f} lies inside it trivially"
         )
     else:
         comparison = (
@@ -320,8 +332,9 @@ def markdown(r: dict) -> str:
         "",
         "## Theorem 2 (ultimate bound)",
         "",
-        f"ε2 = sup |u - u*| = {t['eps2_N']:.4g} N on this street "
-        f"({t['eps2_all_streets_N']:.4g} N over all streets). Lyapunov weights w1 = 1, "
+        f"ε2 = sup |u - u*| = {t['eps2_N']:.4g} N on this street over the swept x2 range "
+        f"({t['eps2_whole_range_N']:.4g} N over all spacings 2-40 m, "
+        f"{t['eps2_all_streets_N']:.4g} N over all streets). Lyapunov weights w1 = 1, "
         f"w2 = {t['w2']:.4g}, w3 = {t['w3']:.4g}, w4 = {t['w4']:.4g}.",
         "",
         f"Radius r outside which dV/dt <= 0: {fmt(t['radius'])}; ultimate bound (smallest level "

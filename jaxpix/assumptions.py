@@ -163,7 +163,8 @@ def locally_quadratic(x2, norms, local: float) -> tuple[float, float]:
 class Thresholds:
     """Verdict thresholds. a1: max relative variation across streets; a2: min ||h|| (as a
     fraction of max ||h||) for |x2| >= delta; a3 / a4: min fractions; a5: min R^2; a6: max
-    ε1 as a fraction of max ||h||. ``delta`` (m): the null-space margin; ``local`` (m): A5's
+    ε1 as a fraction of max ||h||, both over the spacings in ``a6_range`` (m: where the
+    synthesizer was trained). ``delta`` (m): the null-space margin; ``local`` (m): A5's
     local domain."""
 
     a1: float = 0.5
@@ -174,6 +175,7 @@ class Thresholds:
     a6: float = 0.5
     delta: float = 0.5
     local: float = 3.0
+    a6_range: tuple = (5.5, 40.0)
 
 
 def check_assumptions(curves: ErrorCurves, thresholds: Thresholds | None = None) -> list[dict]:
@@ -205,11 +207,14 @@ def check_assumptions(curves: ErrorCurves, thresholds: Thresholds | None = None)
              f"R^2 of ||h||^2 = c^2 x2^2 over |x2| <= {t.local:g} m; c = {c:.4g} per m",
              c=c),
     ]  # fmt: skip
-    if curves.eps1 is not None:
-        e1 = float(curves.eps1.max())
+    sel = (curves.s >= t.a6_range[0]) & (curves.s <= t.a6_range[1])
+    if curves.eps1 is not None and sel.any():
+        e1 = float(curves.eps1[:, sel].max())
+        h6 = float(curves.norm_plain[:, sel].max())
         rows.append(
-            _row("A6 view-synthesis error", e1, t.a6 * hmax, e1 <= t.a6 * hmax,
-                 f"ε1 = sup ||ȳ - ŷ̄||_2 (threshold: {t.a6:g} max ||h|| = {t.a6 * hmax:.3g})")
+            _row("A6 view-synthesis error", e1, t.a6 * h6, e1 <= t.a6 * h6,
+                 f"ε1 = sup ||ȳ - ŷ̄||_2 for s in [{t.a6_range[0]:g}, {t.a6_range[1]:g}] m "
+                 f"(threshold: {t.a6:g} max ||h|| there)")
         )  # fmt: skip
     return rows
 

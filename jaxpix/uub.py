@@ -98,7 +98,14 @@ def theorem2(
     best = min(closed, key=lambda e: e["bound"]) if closed else min(entries, key=lambda e: e["r"])
     a = alpha2 / m2
     w3 = best["w3"]
+    # floors no choice of weights beats: |x3| >= ε2/α2 (kappa -> inf) and |u*(x2)| >= ε2
+    big = np.abs(u_star) >= eps2
+    pos, neg = x2 > 0, x2 < 0
+    x2_pos = float(x2[pos & big].min()) if (pos & big).any() else None
+    x2_neg = float(-x2[neg & big].max()) if (neg & big).any() else None
     return {
+        "x3_floor_mps": float(eps2 / alpha2),
+        "x2_floor_m": [x2_neg, x2_pos],
         "eps2_N": float(eps2),
         "w1": 1.0,
         "w2": -2.0 / a,
