@@ -54,6 +54,7 @@ class AnalyzeSettings:
     duration: float = 30.0
     fps: float = 20.0
     checkpoint: str | None = None
+    gain_file: str | None = None  # a tuned gain replaces ``gain``
 
 
 def trained_sbar_warning(sbar: float, info: dict) -> str | None:
@@ -88,6 +89,14 @@ def analyze(out_dir, settings: AnalyzeSettings | None = None, *, progress: bool 
     else:
         streets = cfg.streets
     dyn = jp.CarFollowing(sbar=cfg.sbar, feedforward=True).check()
+    gain = cfg.gain
+    if cfg.gain_file:
+        from jaxpix.gains import PDGain, load_gain
+
+        g = load_gain(cfg.gain_file, camera)
+        if isinstance(g, PDGain):
+            raise JaxpixError("analyze takes static gains (scalar, pixelmap, smooth), not pd")
+        gain = g.gain_map(camera)
     # from 2 m (closer than the synthesizer's training data, which starts at 5.5 m) so that
     # Theorem 2's domain reaches past the swept region on the near side
     s_grid = np.arange(2.0, 40.0 + 1e-9, cfg.s_step)
@@ -102,7 +111,7 @@ def analyze(out_dir, settings: AnalyzeSettings | None = None, *, progress: bool 
         cfg.sbar,
         s_grid,
         synth=synth,
-        gain=cfg.gain,
+        gain=gain,
         dynamics=dyn,
     )
     thresholds = Thresholds()
@@ -151,7 +160,7 @@ def analyze(out_dir, settings: AnalyzeSettings | None = None, *, progress: bool 
 
     # -- empirical bound from a sweep of the learned loop --------------------------------------
     scene = jp.Scene(camera, jp.get_street(cfg.street), leader)
-    ctrl = jp.PixelController(cfg.gain, kind).check(camera)
+    ctrl = jp.PixelController(gain, kind).check(camera)
     ref = jp.LearnedReference(synth, background="synth")
     x0s = initial_grid(dyn, cfg.x2_range, cfg.x3_range, cfg.grid)
     sim = jp.SimConfig(duration=cfg.duration, fps=cfg.fps)
@@ -195,6 +204,7 @@ def analyze(out_dir, settings: AnalyzeSettings | None = None, *, progress: bool 
     failing = [r["name"] for r in rows if not r["passed"]]
     report = {
         "settings": {**dataclasses.asdict(cfg), "streets": list(streets)},
+        "gain_mean": float(np.mean(np.asarray(gain))),
         "checkpoint": info,
         "warning": warn,
         "assumptions": rows,

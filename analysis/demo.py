@@ -48,13 +48,15 @@ def demo(
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     timings = {}
-    if quick:
+    cases, controllers = DEMO_CASES, ("plain", "generalized")
+    if quick:  # a smoke run: the fewest compilations that still touch every step
         duration, fps, grid = 2.0, 5.0, (2, 2)
+        cases, controllers = DEMO_CASES[:1], ("generalized",)
 
     # 1. Fig. 9
     t = time.perf_counter()
-    rows = fig9.run(out, duration=duration, fps=fps, cases=DEMO_CASES, checkpoint=checkpoint,
-                    progress=progress)  # fmt: skip
+    rows = fig9.run(out, duration=duration, fps=fps, cases=cases, checkpoint=checkpoint,
+                    controllers=controllers, progress=progress)  # fmt: skip
     timings["fig9_s"] = time.perf_counter() - t
 
     # 2. the theory, with its sweep

@@ -65,17 +65,33 @@ class LoopSettings:
     width: int = 64
     height: int = 64
     feedforward: bool = False
+    gain_file: str | None = None  # a tuned gain (jaxpix tune -o DIR: DIR/gain), replaces gain
+    reference: str = "oracle"  # or "learned" (the synthesizer; its size sets the camera's)
+    checkpoint: str | None = None
 
     def build(self):
         """``(scene, dynamics, controller, config)``, checked (one-line errors)."""
         camera = jp.Camera(width=self.width, height=self.height).check()
         scene = jp.Scene(camera, jp.get_street(self.street), jp.get_leader(self.leader).check())
         dyn = jp.CarFollowing(sbar=self.sbar, feedforward=self.feedforward).check()
-        ctrl = jp.PixelController(self.gain, self.controller).check(camera)
+        if self.gain_file:
+            from jaxpix.gains import load_gain
+
+            ctrl = load_gain(self.gain_file, camera).controller(camera, self.controller)
+        else:
+            ctrl = jp.PixelController(self.gain, self.controller)
+        ctrl = ctrl.check(camera)
         config = jp.SimConfig(
             duration=self.duration, fps=self.fps, mode=self.mode, background=self.background
         )
         return scene, dyn, ctrl, config
+
+    def make_reference(self):
+        if self.reference == "oracle":
+            return jp.OracleReference()
+        if self.reference == "learned":
+            return jp.LearnedReference(jp.load_synthesizer(self.checkpoint))
+        raise jp.JaxpixError(f"unknown reference {self.reference!r}; use oracle or learned")
 
     def to_dict(self) -> dict:
         return {**dataclasses.asdict(self), "street": str(self.street)}
@@ -116,7 +132,7 @@ def simulate_run(
     scene, dyn, ctrl, config = st.build()
     x0 = dyn.state(s0, v1_0, v2_0)
     start = time.perf_counter()
-    traj = jp.simulate(scene, dyn, ctrl, x0, config=config)
+    traj = jp.simulate(scene, dyn, ctrl, x0, reference=st.make_reference(), config=config)
     traj.x.block_until_ready()
     wall = time.perf_counter() - start
     buf = io.StringIO()
@@ -163,7 +179,9 @@ def sweep_run(
     scene, dyn, ctrl, config = st.build()
     x0s = jp.initial_grid(dyn, x2_range, x3_range, grid, x1=x1)
     start = time.perf_counter()
-    summ = jp.sweep(scene, dyn, ctrl, x0s, config=config, chunk=chunk)
+    summ = jp.sweep(
+        scene, dyn, ctrl, x0s, reference=st.make_reference(), config=config, chunk=chunk
+    )
     wall = time.perf_counter() - start
     per = summary_dict(summ)
     bound = np.asarray(summ.ultimate_bound_m).reshape(grid)

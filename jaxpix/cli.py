@@ -189,6 +189,35 @@ def _add_loop(p: argparse.ArgumentParser, *, sbar, duration, fps, controller) ->
     p.add_argument("-o", "--output", default="out", help="output directory")
     p.add_argument("--width", type=int, default=64, help="camera pixels (64)")
     p.add_argument("--height", type=int, default=64, help="camera pixels (64)")
+    p.add_argument("--gain-file", help="a tuned gain directory (jaxpix tune -o DIR: DIR/gain)")
+    p.add_argument("--reference", default="oracle", help="oracle (default) or learned")
+    p.add_argument("--checkpoint", help="synthesizer for --reference learned (default: shipped)")
+
+
+def _cmd_tune(args) -> int:
+    from analysis.tune import TuneSettings, markdown, run_tune
+
+    if args.steps < 1 or args.grid_points < 1:
+        raise JaxpixError("--steps and --grid-points must be >= 1")
+    settings = TuneSettings(
+        param=args.param,
+        steps=args.steps,
+        lr=args.lr,
+        reference=args.reference,
+        duration=args.duration,
+        fps=args.fps,
+        n_train=args.n_train,
+        n_val=args.n_val,
+        n_test=args.n_test,
+        checkpoint=args.checkpoint,
+        size=args.size,
+        grid=args.grid_points,
+    )
+    report = run_tune(args.output, settings)
+    print(markdown(report))
+    print(f"{report['stopped']}; held-out cost {100 * report['improvement_over_grid']:.1f} % "
+          f"below the best grid scalar; wrote {args.output}/gain, tune.json, *.png")  # fmt: skip
+    return 0
 
 
 def _cmd_train(args) -> int:
@@ -270,6 +299,7 @@ def _cmd_analyze(args) -> int:
         if not math.isfinite(v) or v <= 0:
             raise JaxpixError(f"--{name} must be a positive number, got {v:g}")
     settings = AnalyzeSettings(
+        gain_file=args.gain_file,
         sbar=args.sbar,
         street=args.street,
         leader=args.leader,
@@ -398,6 +428,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--leader", default="red", help="leader colour name")
     p.add_argument("--controller", choices=("plain", "generalized"), default="generalized")
     p.add_argument("--gain", type=float, default=983.04, help="K (983.04, the paper's)")
+    p.add_argument("--gain-file", help="a tuned scalar or map gain (jaxpix tune -o DIR: DIR/gain)")
     p.add_argument("--grid", type=_grid, default=(9, 9), help="sweep N2xN3 (9x9)")
     p.add_argument("--duration", type=float, default=30.0, help="sweep horizon, s (30)")
     p.add_argument("--fps", type=float, default=20.0, help="camera frames per second (20)")
@@ -415,6 +446,22 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("checkpoint", help="training directory (jaxpix train -o DIR)")
     p.add_argument("-o", "--output", required=True, help="directory for the parameters")
     p.set_defaults(run=_cmd_export)
+
+    p = sub.add_parser("tune", help="tune the pixel gain by gradient through the closed loop")
+    p.add_argument("--param", choices=("scalar", "pixelmap", "smooth", "pd"), default="scalar")
+    p.add_argument("--steps", type=int, default=30, help="Adam steps (30)")
+    p.add_argument("--lr", type=float, default=0.05, help="step size in scaled units (0.05)")
+    p.add_argument("--reference", choices=("learned", "oracle"), default="learned")
+    p.add_argument("--duration", type=float, default=15.0, help="episode seconds (15)")
+    p.add_argument("--fps", type=float, default=10.0, help="camera frames per second (10)")
+    p.add_argument("--n-train", type=int, default=8, help="tuning episodes (8)")
+    p.add_argument("--n-val", type=int, default=8, help="validation episodes (8)")
+    p.add_argument("--n-test", type=int, default=16, help="held-out test episodes (16)")
+    p.add_argument("--size", type=int, help="image size with --reference oracle (64)")
+    p.add_argument("--grid-points", type=int, default=9, help="scalar grid-search points (9)")
+    p.add_argument("--checkpoint", help="synthesizer directory (default: the shipped one)")
+    p.add_argument("-o", "--output", default="tune-out", help="output directory")
+    p.set_defaults(run=_cmd_tune)
 
     p = sub.add_parser("streets", help="list the street presets and leader colours")
     p.set_defaults(run=_cmd_streets)

@@ -100,6 +100,15 @@ def _output(scene, dynamics, controller, reference, x, p0, config):
     return controller.output(scene, dynamics, reference, x, p)
 
 
+def _has_memory(controller) -> bool:
+    return getattr(controller, "kd", None) is not None
+
+
+def _output_mem(scene, dynamics, controller, reference, x, p0, config, e_prev):
+    p = x[3] if config.background == "moving" else p0
+    return controller.output_with_memory(scene, dynamics, reference, x, p, e_prev, config.dt)
+
+
 def _collision_event(dynamics, s_min):
     # A boolean event: the solve stops at the end of the step where the spacing first drops
     # below s_min, and the crossing is interpolated within that step (a root finder here
@@ -124,10 +133,15 @@ def _simulate_sampled(scene, dynamics, controller, reference, x0, config):
     event = _collision_event(dynamics, config.s_min)
     p0 = x0[3]
 
+    memory = _has_memory(controller)
+
     @jax.checkpoint
     def frame(carry, k):
-        x, alive, t_hit = carry
-        u = _output(scene, dynamics, controller, reference, x, p0, config)
+        x, alive, t_hit, e_prev = carry
+        if memory:
+            u, e_prev = _output_mem(scene, dynamics, controller, reference, x, p0, config, e_prev)
+        else:
+            u = _output(scene, dynamics, controller, reference, x, p0, config)
         u = jnp.where(alive, u, 0.0)
         t0 = k * dt
         sol = diffrax.diffeqsolve(
@@ -148,12 +162,20 @@ def _simulate_sampled(scene, dynamics, controller, reference, x0, config):
         )
         x_next = jnp.where(hit, x_c, jnp.where(alive, sol.ys[-1], x))
         t_hit = jnp.where(hit, t_c, t_hit)
-        return (x_next, alive & ~hit, t_hit), (x_next, u)
+        return (x_next, alive & ~hit, t_hit, e_prev), (x_next, u)
 
-    init = (x0, jnp.asarray(True), jnp.asarray(jnp.inf, x0.dtype))
-    (x_end, alive, t_hit), (xs, us) = jax.lax.scan(frame, init, jnp.arange(n, dtype=x0.dtype))
+    e0 = jnp.zeros((), x0.dtype)
+    if memory:  # the first frame's own error: no derivative kick at t = 0
+        _, e0 = _output_mem(scene, dynamics, controller, reference, x0, p0, config, None)
+    init = (x0, jnp.asarray(True), jnp.asarray(jnp.inf, x0.dtype), e0)
+    (x_end, alive, t_hit, e_end), (xs, us) = jax.lax.scan(
+        frame, init, jnp.arange(n, dtype=x0.dtype)
+    )
     xs = jnp.concatenate([x0[None], xs])
-    u_last = _output(scene, dynamics, controller, reference, x_end, p0, config)
+    if memory:
+        u_last, _ = _output_mem(scene, dynamics, controller, reference, x_end, p0, config, e_end)
+    else:
+        u_last = _output(scene, dynamics, controller, reference, x_end, p0, config)
     us = jnp.concatenate([us, jnp.where(alive, u_last, 0.0)[None]])
     return xs, us, ~alive, t_hit
 
@@ -245,6 +267,8 @@ def _run(scene, dynamics, controller, x0, reference, config):
 def check_inputs(scene, dynamics, controller, x0, config, reference=None):
     if not isinstance(config, SimConfig):
         raise JaxpixError(f"config must be a SimConfig, got {type(config).__name__}")
+    if _has_memory(controller) and config.mode != "sampled":
+        raise JaxpixError("a derivative gain (kd) needs frames: use SimConfig(mode='sampled')")
     scene.camera.check()
     scene.leader.check()
     dynamics.check()

@@ -102,10 +102,15 @@ class LearnedReference:
 @struct.dataclass
 class PixelController:
     """``u = force_max * mean(K * e)``; ``gain`` is a scalar or an (H, W, 3) map (a leaf, so it
-    can be differentiated and vmapped); ``kind`` is ``"plain"`` or ``"generalized"`` (static)."""
+    can be differentiated and vmapped); ``kind`` is ``"plain"`` or ``"generalized"`` (static).
+
+    ``kd`` (throttle seconds, optional) adds a derivative term on the frame-to-frame change of
+    the error image, ``force_max * mean(kd * (e_k - e_{k-1}) / dt)``: the sampled loop then
+    carries the previous error image (``None``: no derivative term, no memory)."""
 
     gain: Float[Array, "..."] | float = PAPER_GAIN
     kind: str = struct.field(pytree_node=False, default="plain")
+    kd: Float[Array, ""] | None = None
 
     def check(self, camera: Camera) -> PixelController:
         if self.kind not in CONTROLLERS:
@@ -119,6 +124,10 @@ class PixelController:
                 f"got shape {shape}"
             )
         check_finite("gain", self.gain, "give finite throttle per unit mean pixel error")
+        if self.kd is not None:
+            if np.shape(self.kd) != ():
+                raise JaxpixError(f"kd must be a scalar, got shape {np.shape(self.kd)}")
+            check_finite("kd", self.kd, "give a finite derivative gain in throttle seconds")
         return self
 
     def error(self, ybar, y, y0):
@@ -133,9 +142,19 @@ class PixelController:
 
     def output(self, scene: Scene, dynamics, reference, x, position):
         """Force error (N) at error state ``x``, the camera at ``position``: render, reference,
-        error image, gain."""
+        error image, gain (the proportional part only)."""
         y, ybar, y0 = reference.observe(scene, dynamics.spacing(x), dynamics.sbar, position)
         return self(dynamics.force_max, ybar, y, y0)
+
+    def output_with_memory(self, scene: Scene, dynamics, reference, x, position, e_prev, dt):
+        """``(u, e)``: the force error with the derivative term against the previous frame's
+        error image ``e_prev`` (None on the first frame: no derivative), and this frame's e."""
+        y, ybar, y0 = reference.observe(scene, dynamics.spacing(x), dynamics.sbar, position)
+        e = self.error(ybar, y, y0)
+        u = dynamics.force_max * jnp.mean(self.gain * e)
+        if e_prev is not None:
+            u = u + dynamics.force_max * jnp.mean(self.kd * (e - e_prev)) / dt
+        return u, e
 
 
 @struct.dataclass

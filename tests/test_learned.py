@@ -217,4 +217,4 @@ def test_demo_quick_writes_everything(tmp_path, exported):
     from PIL import Image
 
     assert Image.open(tmp_path / "d" / "loop.gif").n_frames > 5
-    assert len(summary["fig9"]) == 16  # 2 references x 2 controllers x 2 cases x 2 sbar
+    assert len(summary["fig9"]) == 4  # 2 references x 1 controller x 1 case x 2 sbar

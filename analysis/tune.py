@@ -1,0 +1,153 @@
+"""``jaxpix tune``: tune a gain parametrization by gradient through the closed loop, and
+evaluate it against the paper's K and the best scalar K of a 1-D grid search.
+
+Tuning and validation episodes use the training streets and colours and s̄ in {10, 20} m; the
+test episodes use held-out streets, held-out colours, s̄ = 15 m (not tuned on) and fresh
+initial conditions. Writes into DIR: ``gain/`` (orbax, the best gain), ``tune.json`` (the
+evaluation table and the learning curve), ``learning_curve.png`` and ``gain_map.png``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import time
+from pathlib import Path
+
+import jax
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+import jaxpix as jp  # noqa: E402
+from analysis.runs import json_ready  # noqa: E402
+from jaxpix.gains import ScalarGain, initial_gain, save_gain  # noqa: E402
+from jaxpix.images import atomic_write  # noqa: E402
+from jaxpix.tuning import CostConfig, evaluate, make_episodes, tune  # noqa: E402
+
+HELDOUT_COLOURS = ("white", "black", "green")
+
+
+@dataclasses.dataclass(frozen=True)
+class TuneSettings:
+    param: str = "scalar"
+    steps: int = 30
+    lr: float = 0.05
+    reference: str = "learned"  # or "oracle"
+    duration: float = 15.0
+    fps: float = 10.0
+    n_train: int = 8
+    n_val: int = 8
+    n_test: int = 16
+    grid: int = 9  # scalar grid-search points, 0.1x .. 10x the paper's K
+    seed: int = 0
+    checkpoint: str | None = None
+    size: int | None = None  # oracle only; the learned reference uses the synthesizer's
+
+
+def _setup(cfg: TuneSettings):
+    if cfg.reference == "learned":
+        synth = jp.load_synthesizer(cfg.checkpoint)
+        size = synth.config.size
+        ref = jp.LearnedReference(synth, background="synth")
+    elif cfg.reference == "oracle":
+        size = cfg.size or 64
+        ref = jp.OracleReference()
+    else:
+        raise jp.JaxpixError(f"unknown reference {cfg.reference!r}; use learned or oracle")
+    camera = jp.Camera(width=size, height=size)
+    key = jax.random.key(cfg.seed)
+    k1, k2, k3 = jax.random.split(key, 3)
+    train = make_episodes(jp.TRAIN_STREETS, jp.TRAIN_COLOURS, (10.0, 20.0), cfg.n_train, k1)
+    val = make_episodes(jp.TRAIN_STREETS, jp.TRAIN_COLOURS, (10.0, 20.0), cfg.n_val, k2)
+    test = make_episodes(jp.HELDOUT_STREETS, HELDOUT_COLOURS, (15.0,), cfg.n_test, k3)
+    sim = jp.SimConfig(duration=cfg.duration, fps=cfg.fps)
+    dyn = jp.CarFollowing(feedforward=True)
+    return camera, ref, train, val, test, sim, dyn
+
+
+def run_tune(out_dir, settings: TuneSettings | None = None, progress: bool = True) -> dict:
+    cfg = settings or TuneSettings()
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    camera, ref, train, val, test, sim, dyn = _setup(cfg)
+    cost = CostConfig()
+    gain0 = initial_gain(cfg.param, camera)
+    meta = {"reference": cfg.reference, "settings": dataclasses.asdict(cfg)}
+    save = lambda g, step: save_gain(out / "gain", g, camera, step, meta)  # noqa: E731
+    save(gain0, 0)
+    t_tune = time.perf_counter()
+    result = tune(gain0, camera, train, val, reference=ref, sim=sim, cost=cost, dyn=dyn,
+                  steps=cfg.steps, lr=cfg.lr, on_improve=save, progress=progress)  # fmt: skip
+    tune_s = time.perf_counter() - t_tune
+    # the baselines under the same evaluation: the paper's K, and the best scalar on the
+    # tuning batch from a 1-D grid
+    ev = lambda g, ep: evaluate(g, camera, ep, reference=ref, sim=sim, cost=cost, dyn=dyn)  # noqa: E731
+    ks = jp.PAPER_GAIN * np.geomspace(0.1, 10.0, cfg.grid)
+    grid_costs = [ev(ScalarGain(np.float32(k)), train)["cost"] for k in ks]
+    k_best = float(ks[int(np.argmin(grid_costs))])
+    table = {
+        "paper K": ev(ScalarGain(np.float32(jp.PAPER_GAIN)), test),
+        f"best grid scalar K = {k_best:.4g}": ev(ScalarGain(np.float32(k_best)), test),
+        f"tuned {cfg.param}": ev(result.gain, test),
+    }
+    grid_cost = table[f"best grid scalar K = {k_best:.4g}"]["cost"]
+    tuned_cost = table[f"tuned {cfg.param}"]["cost"]
+    improvement = 1.0 - tuned_cost / grid_cost
+    report = json_ready({
+        "settings": dataclasses.asdict(cfg),
+        "table": table,
+        "improvement_over_grid": improvement,
+        "target_met": bool(improvement >= 0.2 and table[f"tuned {cfg.param}"]["collisions"] == 0),
+        "grid": {"k": ks.tolist(), "train_cost": grid_costs},
+        "history": result.history,
+        "stopped": result.stopped,
+        "seconds_per_step": tune_s / max(1, len([h for h in result.history if "cost" in h])),
+        "seconds": time.perf_counter() - t0,
+    })  # fmt: skip
+    _plot_curve(result.history, out / "learning_curve.png")
+    _plot_map(result.gain, camera, out / "gain_map.png")
+    atomic_write(out / "tune.json", lambda t: Path(t).write_text(json.dumps(report, indent=1)))
+    return report
+
+
+def _plot_curve(history, path):
+    fig, ax = plt.subplots(figsize=(6, 4))
+    tr = [(h["step"], h["cost"]) for h in history if "cost" in h]
+    va = [(h["step"], h["val_cost"]) for h in history if "val_cost" in h]
+    if tr:
+        ax.plot(*zip(*tr, strict=True), label="tuning batch")
+    ax.plot(*zip(*va, strict=True), "o-", label="validation")
+    ax.set_xlabel("step")
+    ax.set_ylabel("closed-loop cost")
+    ax.set_yscale("log")
+    ax.legend()
+    fig.tight_layout()
+    atomic_write(path, lambda t: fig.savefig(t, format="png", dpi=100))
+    plt.close(fig)
+
+
+def _plot_map(gain, camera, path):
+    k = np.broadcast_to(np.asarray(gain.gain_map(camera)), camera.shape)
+    fig, axes = plt.subplots(1, 3, figsize=(10, 3.4))
+    for c, ax in enumerate(axes):
+        im = ax.imshow(k[..., c], cmap="viridis")
+        ax.set_title(f"K, channel {'RGB'[c]}")
+        ax.axis("off")
+        fig.colorbar(im, ax=ax, fraction=0.046)
+    fig.tight_layout()
+    atomic_write(path, lambda t: fig.savefig(t, format="png", dpi=100))
+    plt.close(fig)
+
+
+def markdown(report: dict) -> str:
+    keys = ("cost", "abs_steady_state_error_m", "settling_time_s", "overshoot_m",
+            "ultimate_bound_m", "collisions")  # fmt: skip
+    lines = ["| gain | " + " | ".join(keys) + " |", "|---|" + "---|" * len(keys)]
+    for name, row in report["table"].items():
+        cells = ["none" if row[k] is None else f"{row[k]:.3g}" for k in keys]
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"

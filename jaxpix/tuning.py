@@ -1,0 +1,272 @@
+"""Tuning the pixel gain by gradient through renderer, synthesizer and ODE (issue 6).
+
+``Episodes`` is a batch of closed-loop problems (street, leader, s̄, initial state), vmapped
+as one program. ``closed_loop_cost`` is the mean over the batch of
+
+    J = mean_t [ (x2/1 m)^2 + lam (x3/1 m/s)^2 + rho (u / force_max)^2 ]
+        + collision_weight * mean_t relu(s_safe - s)^2          (metres^2)
+
+which is differentiable (a collision freezes the state at s_min, so the penalty keeps
+counting). ``tune`` runs optax Adam on the gain's parameters in scaled coordinates (each leaf
+divided by its natural size, so one learning rate fits a gain of 983 and a mode weight of
+0.1), evaluates a validation batch, stops early, and keeps the best gain; a non-finite
+gradient is diagnosed term by term; a diverging cost stops the run with the last good gain.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+from flax import struct
+from tqdm.auto import tqdm
+
+from jaxpix.camera import Camera
+from jaxpix.closedloop import SimConfig, check_inputs, simulate
+from jaxpix.control import PAPER_GAIN, Scene
+from jaxpix.dynamics import CarFollowing
+from jaxpix.errors import JaxpixError
+from jaxpix.scene import get_leader, get_street, stack
+from jaxpix.stability import summarize
+
+TERMS = ("tracking", "speed", "effort", "collision")
+
+
+@dataclasses.dataclass(frozen=True)
+class CostConfig:
+    """Weights of the cost (static). ``lam``: per (m/s)^2 of x3; ``rho``: per unit
+    (u / force_max)^2; ``collision_weight`` on relu(s_safe - s)^2, s_safe in metres."""
+
+    lam: float = 0.5
+    rho: float = 1.0
+    collision_weight: float = 100.0
+    s_safe: float = 3.0
+    kind: str = "generalized"
+
+
+@struct.dataclass
+class Episodes:
+    """A batch of closed-loop problems, each leaf with a leading batch axis."""
+
+    street: object
+    leader: object
+    sbar: jnp.ndarray
+    x0: jnp.ndarray
+
+    def __len__(self):
+        return int(self.sbar.shape[0])
+
+
+def make_episodes(streets, colours, sbars, n: int, key, *, x2_range=(-6.0, 4.0),
+                  x3_range=(-3.0, 3.0)) -> Episodes:  # fmt: skip
+    """``n`` problems: street, colour and s̄ drawn uniformly from the given names and values,
+    initial x2 (m) and x3 (m/s) uniform in their ranges, x1 = 0, at a random camera position
+    in [0, 300) m (explicit PRNG ``key``)."""
+    if n < 1:
+        raise JaxpixError(f"need at least one episode, got {n}")
+    k1, k2, k3, k4, k5, k6 = jax.random.split(key, 6)
+    si = np.asarray(jax.random.randint(k1, (n,), 0, len(streets)))
+    ci = np.asarray(jax.random.randint(k2, (n,), 0, len(colours)))
+    bi = np.asarray(jax.random.randint(k3, (n,), 0, len(sbars)))
+    sb = np.asarray(sbars, np.float32)[bi]
+    x2 = np.asarray(jax.random.uniform(k4, (n,), minval=x2_range[0], maxval=x2_range[1]))
+    x3 = np.asarray(jax.random.uniform(k5, (n,), minval=x3_range[0], maxval=x3_range[1]))
+    pos = np.asarray(jax.random.uniform(k6, (n,), maxval=300.0))
+    if np.any(sb - x2 <= 1.5):
+        raise JaxpixError("an initial spacing s̄ - x2 is within 1.5 m; shrink x2_range")
+    x0 = np.stack([np.zeros(n), x2, x3, pos], axis=-1).astype(np.float32)
+    return Episodes(
+        street=stack([get_street(streets[i]) for i in si]),
+        leader=stack([get_leader(colours[i]) for i in ci]),
+        sbar=jnp.asarray(sb),
+        x0=jnp.asarray(x0),
+    )
+
+
+def _terms(gain, camera, episodes, reference, sim: SimConfig, cost: CostConfig, dyn):
+    ctrl = gain.controller(camera, cost.kind)
+
+    def one(street, leader, sbar, x0):
+        d = dyn.replace(sbar=sbar)
+        traj = simulate(Scene(camera, street, leader), d, ctrl, x0, reference=reference,
+                        config=sim)  # fmt: skip
+        x2, x3 = traj.x[:, 1], traj.x[:, 2]
+        return jnp.stack([
+            jnp.mean(x2**2),
+            cost.lam * jnp.mean(x3**2),
+            cost.rho * jnp.mean((traj.u / d.force_max) ** 2),
+            cost.collision_weight * jnp.mean(jax.nn.relu(cost.s_safe - traj.spacing) ** 2),
+        ]), traj  # fmt: skip
+
+    terms, trajs = jax.vmap(one)(episodes.street, episodes.leader, episodes.sbar, episodes.x0)
+    return jnp.mean(terms, axis=0), trajs
+
+
+def closed_loop_cost(gain, camera, episodes, reference, sim, cost, dyn=None):
+    """The mean cost over ``episodes`` (jittable, differentiable in ``gain``)."""
+    dyn = CarFollowing() if dyn is None else dyn
+    terms, _ = _terms(gain, camera, episodes, reference, sim, cost, dyn)
+    return jnp.sum(terms)
+
+
+@functools.partial(jax.jit, static_argnames=("sim", "cost"))
+def _loss_and_grad(theta, scale, camera, episodes, reference, dyn, sim, cost):
+    def loss(th):
+        g = jax.tree_util.tree_map(lambda t, s: t * s, th, scale)
+        return closed_loop_cost(g, camera, episodes, reference, sim, cost, dyn)
+
+    return jax.value_and_grad(loss)(theta)
+
+
+@functools.partial(jax.jit, static_argnames=("sim", "cost"))
+def _loss(theta, scale, camera, episodes, reference, dyn, sim, cost):
+    g = jax.tree_util.tree_map(lambda t, s: t * s, theta, scale)
+    return closed_loop_cost(g, camera, episodes, reference, sim, cost, dyn)
+
+
+@functools.partial(jax.jit, static_argnames=("sim", "cost"))
+def _evaluate_run(gain, camera, episodes, reference, dyn, sim, cost):
+    terms, trajs = _terms(gain, camera, episodes, reference, sim, cost, dyn)
+    return terms, jax.vmap(summarize)(trajs, episodes.sbar)
+
+
+def scales(gain):
+    """Natural sizes of a gain's leaves: optimisation runs in leaf / scale."""
+    size = {"k": PAPER_GAIN, "kp": PAPER_GAIN, "kd": 10.0, "w": 1.0, "g": 1.0}
+    return type(gain)(**{name: jnp.full_like(jnp.asarray(getattr(gain, name)), size[name])
+                         for name in gain.__dataclass_fields__})  # fmt: skip
+
+
+@dataclasses.dataclass
+class TuneResult:
+    gain: object
+    history: list  # dicts: step, cost, val_cost (when evaluated)
+    best_val: float
+    stopped: str  # why it stopped
+
+
+def tune(
+    gain,
+    camera: Camera,
+    train: Episodes,
+    val: Episodes,
+    *,
+    reference,
+    sim: SimConfig,
+    cost: CostConfig | None = None,
+    dyn: CarFollowing | None = None,
+    steps: int = 50,
+    lr: float = 0.05,
+    eval_every: int = 5,
+    patience: int = 4,
+    on_improve=None,
+    progress: bool = True,
+) -> TuneResult:
+    """Adam on ``gain``; returns the gain with the best validation cost. ``on_improve(gain,
+    step)`` is called with every new best (to save it)."""
+    cost = cost or CostConfig()
+    dyn = dyn or CarFollowing()
+    if steps < 1 or eval_every < 1:
+        raise JaxpixError("steps and eval_every must be >= 1")
+    check_inputs(Scene(camera, get_street("downtown"), get_leader("red")), dyn,
+                 gain.controller(camera, cost.kind), train.x0[0], sim, reference)  # fmt: skip
+    scale = scales(gain)
+    theta = jax.tree_util.tree_map(lambda g, s: jnp.asarray(g, jnp.float32) / s, gain, scale)
+    unscale = lambda th: jax.tree_util.tree_map(lambda t, s: t * s, th, scale)  # noqa: E731
+    opt = optax.adam(lr)
+    opt_state = opt.init(theta)
+
+    def value_and_grad(th, ep):
+        return _loss_and_grad(th, scale, camera, ep, reference, dyn, sim=sim, cost=cost)
+
+    def val_loss(th, ep):
+        return _loss(th, scale, camera, ep, reference, dyn, sim=sim, cost=cost)
+
+    @jax.jit
+    def update(th, st, g):
+        upd, st = opt.update(g, st, th)
+        return optax.apply_updates(th, upd), st
+
+    best_val = float(val_loss(theta, val))
+    if not math.isfinite(best_val):
+        raise JaxpixError("the validation cost of the initial gain is not finite; check inputs")
+    best, history, bad, first = theta, [{"step": 0, "val_cost": best_val}], 0, None
+    stopped = f"reached {steps} steps"
+    bar = tqdm(total=steps, desc="tune", unit="step", disable=not progress)
+    for step in range(1, steps + 1):
+        c, g = value_and_grad(theta, train)
+        c = float(c)
+        first = c if first is None else first
+        if not math.isfinite(c) or c > 1e3 * max(first, 1e-9):
+            stopped = f"cost diverged at step {step} ({c:.3g}); kept the last good gain"
+            break
+        leaves = jax.tree_util.tree_leaves(g)
+        if not all(bool(jnp.all(jnp.isfinite(v))) for v in leaves):
+            stopped = f"non-finite gradient at step {step} in {diagnose(unscale(theta), camera, train, reference, sim, cost, dyn)}; kept the last good gain"  # noqa: E501
+            break
+        theta, opt_state = update(theta, opt_state, g)
+        entry = {"step": step, "cost": c}
+        bar.update(1)
+        bar.set_postfix(cost=f"{c:.4g}", best_val=f"{best_val:.4g}")
+        if step % eval_every == 0 or step == steps:
+            v = float(val_loss(theta, val))
+            entry["val_cost"] = v
+            if v < best_val:
+                best_val, best, bad = v, theta, 0
+                if on_improve is not None:
+                    on_improve(unscale(best), step)
+            else:
+                bad += 1
+                if bad >= patience:
+                    history.append(entry)
+                    stopped = f"early stop at step {step}: no validation gain in {patience} checks"
+                    break
+        history.append(entry)
+    bar.close()
+    return TuneResult(unscale(best), history, best_val, stopped)
+
+
+def diagnose(gain, camera, episodes, reference, sim, cost, dyn) -> str:
+    """Which cost terms have a non-finite gradient with respect to the gain."""
+    bad = []
+    for i, name in enumerate(TERMS):
+        g = jax.grad(lambda gn, i=i: _terms(gn, camera, episodes, reference, sim, cost, dyn)[0][i])(
+            gain
+        )
+        if not all(bool(jnp.all(jnp.isfinite(v))) for v in jax.tree_util.tree_leaves(g)):
+            bad.append(name)
+    return "the " + (", ".join(bad) if bad else "combined") + " term"
+
+
+def evaluate(gain, camera, episodes, *, reference, sim, cost=None, dyn=None) -> dict:
+    """Cost and closed-loop figures (means over the batch; collisions counted)."""
+    cost = cost or CostConfig()
+    dyn = dyn or CarFollowing()
+
+    terms, s = _evaluate_run(gain, camera, episodes, reference, dyn, sim=sim, cost=cost)
+    col = np.asarray(s.collided)
+    ok = ~col
+
+    def mean(a):
+        a = np.asarray(a)[ok]
+        a = a[np.isfinite(a)]
+        return float(a.mean()) if a.size else None
+
+    return {
+        "cost": float(np.sum(np.asarray(terms))),
+        **{f"cost_{n}": float(v) for n, v in zip(TERMS, np.asarray(terms), strict=True)},
+        "abs_steady_state_error_m": mean(np.abs(np.asarray(s.steady_state_error_m))),
+        "settling_time_s": mean(s.settling_time_s),
+        "settled_fraction": float(np.isfinite(np.asarray(s.settling_time_s))[ok].mean())
+        if ok.any()
+        else 0.0,
+        "overshoot_m": mean(s.overshoot_m),
+        "ultimate_bound_m": mean(s.ultimate_bound_m),
+        "collisions": int(col.sum()),
+        "runs": int(col.size),
+    }

@@ -1,0 +1,144 @@
+"""Gain parametrizations and tuning by gradient (oracle loop, 16 x 16, short horizons)."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxpix as jp
+from jaxpix import cli
+from jaxpix.gains import PDGain, SmoothGain, initial_gain, load_gain, save_gain
+from jaxpix.tuning import CostConfig, closed_loop_cost, evaluate, make_episodes, tune
+
+CAM = jp.Camera(width=16, height=16)
+SIM = jp.SimConfig(duration=1.5, fps=10.0)
+DYN = jp.CarFollowing(feedforward=True)
+
+
+def _episodes(n=2, seed=0):
+    key = jax.random.key(seed)
+    return make_episodes(
+        ("downtown", "dusk"), ("red", "blue"), (10.0, 12.0), n, key,
+        x2_range=(-3.0, 2.0), x3_range=(-1.0, 1.0),
+    )  # fmt: skip
+
+
+# scalar and (H, W, 3) map gradients through the loop: tests/test_closedloop.py
+@pytest.mark.parametrize("name", ["smooth", "pd"])
+def test_gradient_matches_finite_differences(name):
+    with jax.enable_x64(True):
+        ep = _episodes()
+        ep = jax.tree_util.tree_map(lambda a: jnp.asarray(a, jnp.float64), ep)
+        gain = initial_gain(name, CAM, k=300.0)
+        gain = jax.tree_util.tree_map(lambda a: jnp.asarray(a, jnp.float64), gain)
+        if name == "smooth":
+            gain = gain.replace(w=0.1 * jnp.ones_like(gain.w))
+        if name == "pd":
+            gain = gain.replace(kd=jnp.float64(5.0))
+        ref = jp.OracleReference()
+
+        def f(g):
+            return closed_loop_cost(g, CAM, ep, ref, SIM, CostConfig(), DYN)
+
+        g = jax.jit(jax.grad(f))(gain)
+        leaves = jax.tree_util.tree_leaves(g)
+        assert all(bool(jnp.all(jnp.isfinite(v))) for v in leaves)
+        # a random direction, scaled per leaf to the leaf's size
+        keys = jax.random.split(jax.random.key(1), len(leaves))
+        treedef = jax.tree_util.tree_structure(gain)
+        d = jax.tree_util.tree_unflatten(
+            treedef,
+            [jax.random.normal(k, jnp.shape(v), jnp.float64) * (1e-3 * (1 + jnp.abs(v)))
+             for k, v in zip(keys, jax.tree_util.tree_leaves(gain), strict=True)],
+        )  # fmt: skip
+        plus = jax.tree_util.tree_map(lambda a, b: a + b, gain, d)
+        minus = jax.tree_util.tree_map(lambda a, b: a - b, gain, d)
+        cost = jax.jit(f)
+        fd = float(cost(plus) - cost(minus)) / 2
+        dd = sum(float(jnp.sum(a * b)) for a, b in zip(leaves, jax.tree_util.tree_leaves(d),
+                                                          strict=True))  # fmt: skip
+        assert abs(fd) > 0 and abs(dd - fd) <= 0.03 * abs(fd), (dd, fd)
+
+
+def test_pd_controller_equals_a_plain_loop():
+    """kd = 0 gives the proportional loop; kd != 0 adds exactly the frame difference term."""
+    scene = jp.Scene(CAM, jp.get_street("downtown"), jp.get_leader("red"))
+    dyn = jp.CarFollowing(sbar=10.0, feedforward=True)
+    x0 = dyn.state(12.0, dyn.vbar, dyn.vbar - 1.0)
+    p_only = jp.simulate(scene, dyn, jp.PixelController(300.0, "generalized"), x0, config=SIM)
+    pd0 = jp.simulate(scene, dyn, PDGain(300.0, 0.0).controller(CAM), x0, config=SIM)
+    np.testing.assert_allclose(pd0.x, p_only.x, atol=1e-5)
+    kd = 20.0
+    pd = jp.simulate(scene, dyn, PDGain(300.0, kd).controller(CAM), x0, config=SIM)
+    ref, ctrl = jp.OracleReference(), jp.PixelController(300.0, "generalized")
+
+    @jax.jit
+    def error(x):
+        y, ybar, y0 = ref.observe(scene, dyn.spacing(x), dyn.sbar, x[3])
+        return ctrl.error(ybar, y, y0)
+
+    errs = np.asarray([error(x) for x in pd.x])
+    fmax = dyn.force_max
+    u_ref = fmax * 300.0 * errs.mean(axis=(1, 2, 3))
+    u_ref[1:] += fmax * kd * (errs[1:] - errs[:-1]).mean(axis=(1, 2, 3)) * SIM.fps
+    np.testing.assert_allclose(pd.u, u_ref, rtol=1e-3, atol=1e-2)
+    assert not np.allclose(pd.x, p_only.x, atol=1e-3)  # the derivative term acts
+    with pytest.raises(jp.JaxpixError, match="needs frames"):
+        jp.simulate(scene, dyn, PDGain(300.0, kd).controller(CAM), x0,
+                    config=jp.SimConfig(duration=1.0, mode="continuous"))  # fmt: skip
+
+
+def test_smooth_gain_map_is_smooth_and_constant_at_start():
+    g = SmoothGain.constant(500.0)
+    np.testing.assert_allclose(g.gain_map(CAM), 500.0)
+    g = g.replace(w=g.w.at[1, 2].set(0.3))
+    k = np.asarray(g.gain_map(CAM))
+    assert k.shape == (16, 16, 3) and np.abs(np.diff(k, axis=0)).max() < 0.1 * 500.0
+
+
+def test_gain_save_load_and_errors(tmp_path):
+    g = SmoothGain.constant(700.0).replace(g=jnp.array([1.0, 0.5, 2.0]))
+    save_gain(tmp_path / "g", g, CAM, 3)
+    back = load_gain(tmp_path / "g", CAM)
+    np.testing.assert_allclose(back.gain_map(CAM), g.gain_map(CAM))
+    with pytest.raises(jp.JaxpixError, match="tuned for 16x16"):
+        load_gain(tmp_path / "g", jp.Camera(width=32, height=32))
+    with pytest.raises(jp.JaxpixError, match="no checkpoint"):
+        load_gain(tmp_path / "none", CAM)
+    with pytest.raises(jp.JaxpixError, match="unknown gain"):
+        initial_gain("banana", CAM)
+
+
+# the same shapes and static settings as the CLI test below, so the two share one compilation
+def test_tune_lowers_the_validation_cost_and_keeps_the_best(tmp_path):
+    train = val = _episodes(2, 0)  # the mechanics: descent must show on the same batch
+    saved = []
+    start = SmoothGain.constant(100.0)  # far too weak: the gradient must raise it
+    res = tune(start, CAM, train, val, reference=jp.OracleReference(), sim=SIM, dyn=DYN,
+               steps=6, lr=0.1, eval_every=2, on_improve=lambda g, s: saved.append(s),
+               progress=False)  # fmt: skip
+    v0 = res.history[0]["val_cost"]
+    assert res.best_val < v0 and float(res.gain.k) > 100.0 and saved
+    ev = evaluate(res.gain, CAM, val, reference=jp.OracleReference(), sim=SIM, dyn=DYN)
+    assert ev["cost"] == pytest.approx(res.best_val, rel=1e-4) and ev["runs"] == 2
+
+
+def test_cli_tune_and_gain_file(tmp_path, capsys):
+    out = tmp_path / "t"
+    argv = ["tune", "--param", "smooth", "--steps", "2", "--reference", "oracle", "--size",
+            "16", "--duration", "1.5", "--fps", "10", "--n-train", "2", "--n-val", "2",
+            "--n-test", "2", "--grid-points", "2", "-o", str(out)]  # fmt: skip
+    assert cli.main(argv) == 0
+    for name in ("tune.json", "learning_curve.png", "gain_map.png"):
+        assert (out / name).stat().st_size > 100
+    import json
+
+    report = json.loads((out / "tune.json").read_text())
+    assert set(report["table"]) >= {"paper K", "tuned smooth"} and "improvement_over_grid" in report
+    sim_dir = tmp_path / "s"
+    assert cli.main(["simulate", "--gain-file", str(out / "gain"), "--width", "16", "--height",
+                     "16", "--duration", "1", "--fps", "5", "-o", str(sim_dir)]) == 0  # fmt: skip
+    assert (sim_dir / "summary.json").exists()
+    capsys.readouterr()
+    assert cli.main(["simulate", "--gain-file", str(out / "gain"), "-o", str(sim_dir)]) == 2
+    assert "tuned for 16x16" in capsys.readouterr().err
