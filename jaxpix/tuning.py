@@ -173,6 +173,8 @@ def tune(
     dyn = dyn or CarFollowing()
     if steps < 1 or eval_every < 1:
         raise JaxpixError("steps and eval_every must be >= 1")
+    if not (math.isfinite(lr) and lr > 0):
+        raise JaxpixError(f"the learning rate must be a positive number, got {lr}")
     check_inputs(Scene(camera, get_street("downtown"), get_leader("red")), dyn,
                  gain.controller(camera, cost.kind), train.x0[0], sim, reference)  # fmt: skip
     scale = scales(gain)

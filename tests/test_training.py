@@ -104,6 +104,10 @@ def test_training_resumes_from_its_checkpoint(tmp_path):
         progress=False,
     )
     assert again["resumed_from"] == 4 and again["step"] == 6
+    # another schedule cannot continue this optimizer state: a clear error, nothing deleted
+    with pytest.raises(jp.JaxpixError, match="schedule"):
+        train(tmp_path, config="tiny", steps=8, batch=4, data=data, schedule="cosine",
+              progress=False)  # fmt: skip
     steps = [json.loads(line)["step"] for line in (tmp_path / "log.jsonl").read_text().splitlines()]
     assert steps == [2, 4, 6]
     with pytest.raises(jp.JaxpixError, match="holds a model with config"):

@@ -120,6 +120,8 @@ def test_tune_lowers_the_validation_cost_and_keeps_the_best(tmp_path):
     v0 = res.history[0]["val_cost"]
     assert res.best_val < v0 and float(res.gain.k) > 100.0 and saved
     ev = evaluate(res.gain, CAM, val, reference=jp.OracleReference(), sim=SIM, dyn=DYN)
+    with pytest.raises(jp.JaxpixError, match="learning rate"):
+        tune(start, CAM, train, val, reference=jp.OracleReference(), sim=SIM, lr=-1.0)
     assert ev["cost"] == pytest.approx(res.best_val, rel=1e-4) and ev["runs"] == 2
 
 

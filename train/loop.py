@@ -64,7 +64,9 @@ def train(
     Writes checkpoints and ``log.jsonl`` (step, train loss, held-out loss) to ``out_dir``.
     ``schedule``: "constant" (the paper's) or "cosine" (decay to 0 at ``steps``)."""
     cfg = get_config(config)
-    meta = {"config": config, **{k: v for k, v in dataclasses.asdict(cfg).items()}}
+    # the schedule shapes the optimizer state: resuming with another one must say so plainly
+    # (not fail later as an unreadable, "corrupt" checkpoint)
+    meta = {"config": config, **dataclasses.asdict(cfg), "schedule": schedule}
     data = data or DataConfig(size=cfg.size)
     if data.size != cfg.size:
         raise JaxpixError(f"data size {data.size} does not match the network's {cfg.size}")
