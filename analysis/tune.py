@@ -23,6 +23,7 @@ import numpy as np  # noqa: E402
 
 import jaxpix as jp  # noqa: E402
 from analysis.runs import json_ready  # noqa: E402
+from jaxpix.checkpoints import latest_step  # noqa: E402
 from jaxpix.gains import ScalarGain, initial_gain, save_gain  # noqa: E402
 from jaxpix.images import atomic_write  # noqa: E402
 from jaxpix.tuning import CostConfig, evaluate, make_episodes, tune  # noqa: E402
@@ -78,10 +79,15 @@ def run_tune(out_dir, settings: TuneSettings | None = None, progress: bool = Tru
     gain0 = initial_gain(cfg.param, camera)
     meta = {"reference": cfg.reference, "settings": dataclasses.asdict(cfg)}
     save = lambda g, step: save_gain(out / "gain", g, camera, step, meta)  # noqa: E731
-    save(gain0, 0)
+    if latest_step(out / "gain") is None:
+        save(gain0, 0)
     t_tune = time.perf_counter()
+    # a run started again on the same directory resumes from out/state (the step count may
+    # grow; every other setting must match)
+    run_meta = {k: v for k, v in dataclasses.asdict(cfg).items() if k != "steps"}
     result = tune(gain0, camera, train, val, reference=ref, sim=sim, cost=cost, dyn=dyn,
-                  steps=cfg.steps, lr=cfg.lr, on_improve=save, progress=progress)  # fmt: skip
+                  steps=cfg.steps, lr=cfg.lr, on_improve=save, progress=progress,
+                  state_dir=out / "state", state_meta=run_meta)  # fmt: skip
     tune_s = time.perf_counter() - t_tune
     # the baselines under the same evaluation: the paper's K, and the best scalar on the
     # tuning batch from a 1-D grid
@@ -105,7 +111,8 @@ def run_tune(out_dir, settings: TuneSettings | None = None, progress: bool = Tru
         "grid": {"k": ks.tolist(), "train_cost": grid_costs},
         "history": result.history,
         "stopped": result.stopped,
-        "seconds_per_step": tune_s / max(1, len([h for h in result.history if "cost" in h])),
+        "seconds_per_step": tune_s / max(1, result.steps_run),
+        "steps_run": result.steps_run,
         "seconds": time.perf_counter() - t0,
     })  # fmt: skip
     _plot_curve(result.history, out / "learning_curve.png")

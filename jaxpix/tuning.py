@@ -17,7 +17,9 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import json
 import math
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -115,10 +117,12 @@ def closed_loop_cost(gain, camera, episodes, reference, sim, cost, dyn=None):
 
 
 @functools.partial(jax.jit, static_argnames=("sim", "cost"))
-def _loss_and_grad(theta, scale, camera, episodes, reference, dyn, sim, cost):
+def _loss_and_grad(theta, scale, camera, episodes, reference, dyn, weights, sim, cost):
+    # ``weights`` (one per term) lets ``diagnose`` reuse this compilation term by term
     def loss(th):
         g = jax.tree_util.tree_map(lambda t, s: t * s, th, scale)
-        return closed_loop_cost(g, camera, episodes, reference, sim, cost, dyn)
+        terms, _ = _terms(g, camera, episodes, reference, sim, cost, dyn)
+        return jnp.sum(weights * terms)
 
     return jax.value_and_grad(loss)(theta)
 
@@ -137,7 +141,9 @@ def _evaluate_run(gain, camera, episodes, reference, dyn, sim, cost):
 
 def scales(gain):
     """Natural sizes of a gain's leaves: optimisation runs in leaf / scale."""
-    size = {"k": PAPER_GAIN, "kp": PAPER_GAIN, "kd": 10.0, "w": 1.0, "g": 1.0}
+    # kd is in throttle seconds: K x 1 s is a derivative time of one second, the scale of the
+    # loop's transients (a scale of a few throttle seconds left kd stuck near zero)
+    size = {"k": PAPER_GAIN, "kp": PAPER_GAIN, "kd": PAPER_GAIN, "w": 1.0, "g": 1.0}
     return type(gain)(**{name: jnp.full_like(jnp.asarray(getattr(gain, name)), size[name])
                          for name in gain.__dataclass_fields__})  # fmt: skip
 
@@ -148,6 +154,7 @@ class TuneResult:
     history: list  # dicts: step, cost, val_cost (when evaluated)
     best_val: float
     stopped: str  # why it stopped
+    steps_run: int = 0  # gradient steps taken by this call (fewer than steps on resume)
 
 
 def tune(
@@ -166,9 +173,16 @@ def tune(
     patience: int = 4,
     on_improve=None,
     progress: bool = True,
+    state_dir=None,
+    state_meta: dict | None = None,
 ) -> TuneResult:
     """Adam on ``gain``; returns the gain with the best validation cost. ``on_improve(gain,
-    step)`` is called with every new best (to save it)."""
+    step)`` is called with every new best (to save it).
+
+    With ``state_dir``, the run's whole state (parameters, Adam moments, best gain, patience
+    counter, learning curve) is checkpointed with orbax at every validation, and a run started
+    again on the same directory resumes from there; ``state_meta`` (JSON) describes the run and
+    must match on resume."""
     cost = cost or CostConfig()
     dyn = dyn or CarFollowing()
     if steps < 1 or eval_every < 1:
@@ -184,7 +198,8 @@ def tune(
     opt_state = opt.init(theta)
 
     def value_and_grad(th, ep):
-        return _loss_and_grad(th, scale, camera, ep, reference, dyn, sim=sim, cost=cost)
+        return _loss_and_grad(th, scale, camera, ep, reference, dyn, jnp.ones(len(TERMS)),
+                              sim=sim, cost=cost)  # fmt: skip
 
     def val_loss(th, ep):
         return _loss(th, scale, camera, ep, reference, dyn, sim=sim, cost=cost)
@@ -194,13 +209,24 @@ def tune(
         upd, st = opt.update(g, st, th)
         return optax.apply_updates(th, upd), st
 
-    best_val = float(val_loss(theta, val))
-    if not math.isfinite(best_val):
-        raise JaxpixError("the validation cost of the initial gain is not finite; check inputs")
-    best, history, bad, first = theta, [{"step": 0, "val_cost": best_val}], 0, None
+    meta = {"kind": "tune-state", "gain": type(gain).__name__, "lr": lr,
+            "eval_every": eval_every, **(state_meta or {})}  # fmt: skip
+    resumed = _restore_state(state_dir, theta, opt_state, meta)
+    if resumed is None:
+        best_val = float(val_loss(theta, val))
+        if not math.isfinite(best_val):
+            raise JaxpixError("the validation cost of the initial gain is not finite; check inputs")
+        best, history, bad, first, start = theta, [{"step": 0, "val_cost": best_val}], 0, None, 0
+    else:
+        theta, opt_state, best, best_val, bad, first, start, history = resumed
     stopped = f"reached {steps} steps"
-    bar = tqdm(total=steps, desc="tune", unit="step", disable=not progress)
-    for step in range(1, steps + 1):
+    if start >= steps:
+        stopped = f"already at step {start} of {steps} (resumed)"
+    elif bad >= patience:
+        stopped, steps = f"early stop at step {start}: no validation gain in {patience} checks", 0
+    steps_run = 0
+    bar = tqdm(total=steps, initial=start, desc="tune", unit="step", disable=not progress)
+    for step in range(start + 1, steps + 1):
         c, g = value_and_grad(theta, train)
         c = float(c)
         first = c if first is None else first
@@ -212,6 +238,7 @@ def tune(
             stopped = f"non-finite gradient at step {step} in {diagnose(unscale(theta), camera, train, reference, sim, cost, dyn)}; kept the last good gain"  # noqa: E501
             break
         theta, opt_state = update(theta, opt_state, g)
+        steps_run += 1
         entry = {"step": step, "cost": c}
         bar.update(1)
         bar.set_postfix(cost=f"{c:.4g}", best_val=f"{best_val:.4g}")
@@ -224,22 +251,74 @@ def tune(
                     on_improve(unscale(best), step)
             else:
                 bad += 1
-                if bad >= patience:
-                    history.append(entry)
-                    stopped = f"early stop at step {step}: no validation gain in {patience} checks"
-                    break
+            history.append(entry)
+            if state_dir is not None:
+                saved = (theta, opt_state, best, best_val, bad, first, step, history)
+                _save_state(state_dir, saved, meta)
+            if bad >= patience:
+                stopped = f"early stop at step {step}: no validation gain in {patience} checks"
+                break
+            continue
         history.append(entry)
     bar.close()
-    return TuneResult(unscale(best), history, best_val, stopped)
+    return TuneResult(unscale(best), history, best_val, stopped, steps_run)
+
+
+def _save_state(directory, saved, meta) -> None:
+    from jaxpix.checkpoints import save_checkpoint
+    from jaxpix.images import atomic_write
+
+    theta, opt_state, best, best_val, bad, first, step, history = saved
+    # the learning curve first, then the checkpoint (atomic): on resume, entries past the
+    # checkpoint's step are dropped, so the two always agree
+    directory = Path(directory)
+    directory.mkdir(parents=True, exist_ok=True)
+    atomic_write(directory / "history.json",
+                 lambda t: Path(t).write_text(json.dumps(history)))  # fmt: skip
+    tree = {"theta": theta, "opt": opt_state, "best": best,
+            "scalars": jnp.asarray([best_val, bad, first, step], jnp.float64
+                                   if jax.config.jax_enable_x64 else jnp.float32)}  # fmt: skip
+    save_checkpoint(directory, step, tree, meta, max_to_keep=2)
+
+
+def _restore_state(directory, theta, opt_state, meta):
+    from jaxpix.checkpoints import latest_step, restore_checkpoint
+
+    if directory is None or latest_step(directory) is None:
+        return None
+    like = {
+        "theta": theta,
+        "opt": opt_state,
+        "best": theta,
+        "scalars": jnp.zeros(4, jnp.float64 if jax.config.jax_enable_x64 else jnp.float32),
+    }
+    try:
+        tree, step, _ = restore_checkpoint(directory, like, meta)
+    except JaxpixError as e:
+        if "holds a model with config" in str(e):
+            raise JaxpixError(
+                f"{str(directory)!r} holds a tuning run with other settings; resume it with "
+                "its own settings or use a new output directory"
+            ) from None
+        raise
+    # orbax returns arrays committed to a device, which jit keys apart from the uncommitted
+    # ones a fresh run passes: a resumed run would compile the whole loop again
+    tree = jax.tree_util.tree_map(lambda a: jnp.asarray(np.asarray(a)), tree)
+    best_val, bad, first, _ = (float(v) for v in np.asarray(tree["scalars"]))
+    hist_file = Path(directory) / "history.json"
+    history = json.loads(hist_file.read_text()) if hist_file.exists() else []
+    history = [h for h in history if h["step"] <= step]
+    return tree["theta"], tree["opt"], tree["best"], best_val, int(bad), first, step, history
 
 
 def diagnose(gain, camera, episodes, reference, sim, cost, dyn) -> str:
     """Which cost terms have a non-finite gradient with respect to the gain."""
+    ones = jax.tree_util.tree_map(jnp.ones_like, gain)
     bad = []
     for i, name in enumerate(TERMS):
-        g = jax.grad(lambda gn, i=i: _terms(gn, camera, episodes, reference, sim, cost, dyn)[0][i])(
-            gain
-        )
+        # the tuning step's own compiled function, with the other terms weighted out
+        w = jnp.zeros(len(TERMS)).at[i].set(1.0)
+        _, g = _loss_and_grad(gain, ones, camera, episodes, reference, dyn, w, sim=sim, cost=cost)
         if not all(bool(jnp.all(jnp.isfinite(v))) for v in jax.tree_util.tree_leaves(g)):
             bad.append(name)
     return "the " + (", ".join(bad) if bad else "combined") + " term"

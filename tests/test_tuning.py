@@ -144,3 +144,45 @@ def test_cli_tune_and_gain_file(tmp_path, capsys):
     capsys.readouterr()
     assert cli.main(["simulate", "--gain-file", str(out / "gain"), "-o", str(sim_dir)]) == 2
     assert "tuned for 16x16" in capsys.readouterr().err
+
+
+def test_tune_resumes_where_it_stopped(tmp_path):
+    train = val = _episodes(2, 0)
+    kw = dict(reference=jp.OracleReference(), sim=SIM, dyn=DYN, lr=0.1, eval_every=2,
+              progress=False)  # fmt: skip
+    start = SmoothGain.constant(100.0)
+    whole = tune(start, CAM, train, val, steps=4, **kw)
+    first = tune(start, CAM, train, val, steps=2, state_dir=tmp_path / "s", **kw)
+    assert first.steps_run == 2
+    again = tune(start, CAM, train, val, steps=4, state_dir=tmp_path / "s", **kw)
+    assert again.steps_run == 2  # steps 3 and 4 only
+    for a, b in zip(jax.tree_util.tree_leaves(again.gain), jax.tree_util.tree_leaves(whole.gain),
+                    strict=True):  # fmt: skip
+        np.testing.assert_allclose(a, b, rtol=1e-5)
+    assert [h["step"] for h in again.history] == [h["step"] for h in whole.history]
+    np.testing.assert_allclose(again.best_val, whole.best_val, rtol=1e-5)
+    with pytest.raises(jp.JaxpixError, match="other settings"):
+        tune(start, CAM, train, val, steps=6, state_dir=tmp_path / "s", **{**kw, "lr": 0.2})
+
+
+def test_a_diverging_run_keeps_its_last_good_gain():
+    train = val = _episodes(2, 0)
+    start = SmoothGain.constant(100.0)
+    # one Adam step of 1e30 scaled units sends the gain to about 1e32: the cost is not finite
+    res = tune(start, CAM, train, val, reference=jp.OracleReference(), sim=SIM, dyn=DYN,
+               steps=3, lr=1e30, eval_every=1, progress=False)  # fmt: skip
+    assert "diverged at step" in res.stopped and "kept the last good gain" in res.stopped
+    assert all(bool(jnp.all(jnp.isfinite(v))) for v in jax.tree_util.tree_leaves(res.gain))
+    assert float(res.gain.k) == pytest.approx(100.0) and res.steps_run <= 1
+
+
+def test_diagnose_names_the_terms_with_a_non_finite_gradient():
+    from jaxpix.tuning import diagnose
+
+    ep = _episodes(2, 0)
+    bad = SmoothGain.constant(100.0).replace(w=jnp.full((4, 4), jnp.nan, jnp.float32))
+    msg = diagnose(bad, CAM, ep, jp.OracleReference(), SIM, CostConfig(), DYN)
+    assert msg.startswith("the ") and "tracking" in msg and msg.endswith(" term")
+    good = diagnose(SmoothGain.constant(100.0), CAM, ep, jp.OracleReference(), SIM, CostConfig(),
+                    DYN)  # fmt: skip
+    assert good == "the combined term"
