@@ -220,6 +220,21 @@ def _cmd_tune(args) -> int:
     return 0
 
 
+def _cmd_bench(args) -> int:
+    from benchmarks.suite import BenchSettings, run_bench
+
+    cfg = BenchSettings.smoke() if args.quick else BenchSettings()
+    if args.repeats is not None:
+        if args.repeats < 1:
+            raise JaxpixError("--repeats must be >= 1")
+        cfg = dataclasses.replace(cfg, repeats=args.repeats)
+    report = run_bench(args.output, cfg)
+    missed = [c["comparison"] for c in report["comparisons"] if c.get("met") is False]
+    print(Path(args.output, "BENCHMARKS.md").read_text())
+    print(f"{len(missed)} target(s) missed" + (": " + "; ".join(missed) if missed else ""))
+    return 0
+
+
 def _cmd_train(args) -> int:
     from jaxpix.dataset import DataConfig
     from train.loop import get_config, train
@@ -462,6 +477,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--checkpoint", help="synthesizer directory (default: the shipped one)")
     p.add_argument("-o", "--output", default="tune-out", help="output directory")
     p.set_defaults(run=_cmd_tune)
+
+    p = sub.add_parser("bench", help="benchmark jaxpix against its peers; write BENCHMARKS.md")
+    p.add_argument("--quick", action="store_true", help="a smoke run: tiny sizes, one repeat")
+    p.add_argument("--repeats", type=int, help="timed repeats per measurement (5)")
+    p.add_argument("-o", "--output", default=".", help="directory for BENCHMARKS.md, bench.json")
+    p.set_defaults(run=_cmd_bench)
 
     p = sub.add_parser("streets", help="list the street presets and leader colours")
     p.set_defaults(run=_cmd_streets)

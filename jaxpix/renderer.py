@@ -368,17 +368,26 @@ def draw_leader(
     same position differ only by where the car is)."""
     quads = leader_quads(leader, jnp.maximum(spacing, camera.near))
     cover = jax.vmap(lambda g: quad_coverage(camera, g))(quads.geom)
-    # Merge the parts of each layer: coverage adds, colour mixes by coverage.
-    layers = jnp.asarray(LEADER_LAYERS)
-    n_layers = LEADER_LAYERS[-1] + 1
-    a = jax.ops.segment_sum(cover, layers, n_layers)
-    paint = jax.ops.segment_sum(cover[..., None] * quads.colour[:, None, None, :], layers, n_layers)
-    colour = paint / jnp.maximum(a, 1e-6)[..., None]
-    alpha = jnp.minimum(a, 1.0)
-    opacity = jax.ops.segment_max(quads.opacity, layers, n_layers)
-    solid = jax.ops.segment_max(quads.solid, layers, n_layers)
-    image, _ = composite(background, alpha * opacity[:, None, None], colour)
-    silhouette = 1.0 - jnp.prod(1.0 - alpha * solid[:, None, None], axis=0)
+    # The layers are static and few: an unrolled "over" that XLA fuses into one pass over the
+    # image, instead of a scan (or segment sums, serial scatters on the CPU backend) that
+    # writes the whole image once per layer. Parts of one layer add their coverage, and their
+    # colours mix by coverage; a one-part layer keeps its single colour.
+    image = background
+    keep = jnp.ones(cover.shape[1:], cover.dtype)  # 1 - silhouette so far
+    for layer in range(LEADER_LAYERS[-1] + 1):
+        parts = [p for p, lay in enumerate(LEADER_LAYERS) if lay == layer]
+        a = sum(cover[p] for p in parts)
+        if len(parts) == 1:
+            colour = quads.colour[parts[0]]
+        else:
+            paint = sum(cover[p][..., None] * quads.colour[p] for p in parts)
+            colour = paint / jnp.maximum(a, 1e-6)[..., None]
+        a = jnp.minimum(a, 1.0)
+        opacity = jnp.max(jnp.stack([quads.opacity[p] for p in parts]))
+        solid = jnp.max(jnp.stack([quads.solid[p] for p in parts]))
+        image = image * (1.0 - a * opacity)[..., None] + (a * opacity)[..., None] * colour
+        keep = keep * (1.0 - a * solid)
+    silhouette = 1.0 - keep
     return jnp.clip(image, 0.0, 1.0), silhouette
 
 

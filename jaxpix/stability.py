@@ -8,6 +8,7 @@ chunks with a progress bar.
 
 from __future__ import annotations
 
+import functools
 import math
 
 import jax
@@ -89,6 +90,17 @@ def initial_grid(dynamics, x2_range, x3_range, grid=(21, 21), x1=0.0, position=0
     return x0.astype(np.float32)
 
 
+@functools.partial(jax.jit, static_argnames=("config", "tail", "band"))
+def _sweep_batch(scene, dynamics, controller, reference, x0s, *, config, tail, band):
+    # module level, so every sweep call with the same shapes and settings shares one
+    # compilation (the batch arrives sharded over the devices; jit follows its sharding)
+    def one(x0):
+        traj = simulate(scene, dynamics, controller, x0, reference=reference, config=config)
+        return summarize(traj, dynamics.sbar, tail=tail, band=band)
+
+    return jax.vmap(one)(x0s)
+
+
 def sweep(
     scene,
     dynamics,
@@ -114,11 +126,8 @@ def sweep(
     sharding = NamedSharding(mesh, PartitionSpec("ic"))
     per_call = chunk * len(devices)
 
-    def one(x0):
-        traj = simulate(scene, dynamics, controller, x0, reference=reference, config=config)
-        return summarize(traj, dynamics.sbar, tail=tail, band=band)
-
-    run = jax.jit(jax.vmap(one), in_shardings=(sharding,))
+    run = functools.partial(_sweep_batch, scene, dynamics, controller, reference, config=config,
+                            tail=tail, band=band)  # fmt: skip
     # validate once on concrete values, before tracing (tracers skip the checks)
     check_inputs(scene, dynamics, controller, x0s[0], config, reference)
     s = np.asarray(dynamics.sbar)

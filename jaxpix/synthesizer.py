@@ -9,9 +9,12 @@ size with ReLU; conv 3x3 -> 2 and tanh: the flow (x, y) in normalised image coor
 ``width_mult`` scales every width; ``SynthConfig.paper()`` is the authors' network,
 89,496,242 parameters.
 
-Two XLA-friendly forms of the same linear maps (tests check them against the plain forms):
+XLA-friendly forms of the same linear maps (tests check them against the plain forms):
 * a stride-2, kernel-4, padding-1 transposed convolution is four 2 x 2 convolutions, one per
   output phase, interleaved ("sub-pixel"): XLA's CPU ConvTranspose is several times slower;
+* at 16 x 16 and above, the four phases are one 3 x 3 convolution with 4x the channels;
+* a convolution with very few channels (the full-resolution first and last layers) is a sum
+  of shifted multiply-adds that XLA fuses, with XLA's convolution VJP as its backward pass;
 * the encoder's last layer (a 4 x 4 kernel over a zero-padded 2 x 2 map) and the decoder's
   first (1 x 1 -> 2 x 2) touch only four kernel taps: dense matrix products.
 Kernels use PyTorch's layouts and semantics (weights ``(kh, kw, in, out)`` here), so the
@@ -21,6 +24,7 @@ authors' weights map one to one.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 
 import flax.linen as nn
@@ -65,16 +69,69 @@ class SynthConfig:
 # Linear maps, plain and fast
 
 
-def conv(x, w, b, stride: int, padding: int):
-    """Cross-correlation, NHWC, weights (kh, kw, in, out) (PyTorch Conv2d semantics)."""
-    y = jax.lax.conv_general_dilated(
-        x,
-        w,
-        (stride, stride),
-        [(padding, padding)] * 2,
-        dimension_numbers=("NHWC", "HWIO", "NHWC"),
+# Below this many channel products (in x out) a convolution runs as unrolled shifted
+# multiply-adds that XLA fuses into one pass over the image: XLA's CPU convolution is 3-4x
+# slower at 2-8 channels (the full-resolution first, last and upsampling layers, which take
+# most of the network's time; benchmarks/bench_synth_layers.py).
+SMALL_CONV = 16
+
+
+def _xla_conv(x, w, stride: int, pads):
+    return jax.lax.conv_general_dilated(
+        x, w, (stride, stride), pads, dimension_numbers=("NHWC", "HWIO", "NHWC")
     )
-    return y + b
+
+
+def _taps_conv(x, w, stride: int, pads):
+    """The same cross-correlation as ``_xla_conv``, as a sum over kernel taps and input
+    channels of strided input slices times scalar weights."""
+    kh, kw, cin, _ = w.shape
+    (plo, phi), (qlo, qhi) = pads
+    xp = jnp.pad(x, ((0, 0), (plo, phi), (qlo, qhi), (0, 0)))
+    ho = (xp.shape[1] - kh) // stride + 1
+    wo = (xp.shape[2] - kw) // stride + 1
+    out = 0.0
+    for i in range(kh):
+        for j in range(kw):
+            patch = xp[
+                :, i : i + stride * (ho - 1) + 1 : stride, j : j + stride * (wo - 1) + 1 : stride
+            ]
+            for c in range(cin):
+                out = out + patch[..., c : c + 1] * w[i, j, c]
+    return out
+
+
+@functools.partial(jax.custom_vjp, nondiff_argnums=(2, 3))
+def _small_conv(x, w, stride, pads):
+    return _taps_conv(x, w, stride, pads)
+
+
+def _small_conv_fwd(x, w, stride, pads):
+    return _taps_conv(x, w, stride, pads), (x, w)
+
+
+def _small_conv_bwd(stride, pads, res, g):
+    # the same linear map, so its VJP is XLA's convolution VJP (the unrolled form's own
+    # backward pass is a hundred separate reductions, several times slower)
+    x, w = res
+    return jax.vjp(lambda a, b: _xla_conv(a, b, stride, pads), x, w)[1](g)
+
+
+_small_conv.defvjp(_small_conv_fwd, _small_conv_bwd)
+
+
+def conv2d(x, w, stride: int, pads, fast: bool = True):
+    """Cross-correlation, NHWC, weights (kh, kw, in, out), ``pads`` ((top, bottom), (left,
+    right)); with ``fast``, few channels take the fused multiply-add form."""
+    pads = tuple((int(a), int(b)) for a, b in pads)
+    if fast and w.shape[2] * w.shape[3] <= SMALL_CONV:
+        return _small_conv(x, w, stride, pads)
+    return _xla_conv(x, w, stride, pads)
+
+
+def conv(x, w, b, stride: int, padding: int, fast: bool = True):
+    """Cross-correlation, NHWC, weights (kh, kw, in, out) (PyTorch Conv2d semantics)."""
+    return conv2d(x, w, stride, [(padding, padding)] * 2, fast) + b
 
 
 def conv_transpose_plain(x, w, b):
@@ -104,14 +161,37 @@ def conv_transpose_subpixel(x, w, b):
         for px in (0, 1):
             (ky, pad_y), (kx, pad_x) = taps[py], taps[px]
             k = w[jnp.array(ky)][:, jnp.array(kx)]  # (2, 2, in, out)
-            y = jax.lax.conv_general_dilated(
-                x, k, (1, 1), [pad_y, pad_x], dimension_numbers=("NHWC", "HWIO", "NHWC")
-            )
+            y = conv2d(x, k, 1, [pad_y, pad_x])
             row.append(y)
         phases.append(row)
     # interleave: out[:, 2m + py, 2l + px] = phases[py][px][:, m, l]
     y = jnp.stack([jnp.stack(r, axis=3) for r in phases], axis=2)  # (n, h, 2, w, 2, c)
     return y.reshape(n, 2 * h, 2 * wd, -1) + b
+
+
+def conv_transpose_phases(x, w, b):
+    """The same map as ``conv_transpose_plain`` as one 3 x 3 convolution with four output
+    phases stacked along the channels, then depth-to-space: one XLA convolution with 4x the
+    output channels, faster than the four 2 x 2 ones at high resolution (an input of 16 x 16
+    and more at batch 64; ``benchmarks/bench_synth_layers.py``). Window offset 0, 1, 2 is
+    input row m - 1, m, m + 1; phase 0 takes offsets 0, 1 with kernel rows 3, 1, phase 1
+    offsets 1, 2 with kernel rows 2, 0."""
+    n, h, wd, cin = x.shape
+    cout = w.shape[-1]
+    taps = {0: {0: 3, 1: 1}, 1: {1: 2, 2: 0}}
+    zero = jnp.zeros((cin, cout), w.dtype)
+    rows = []
+    for a in range(3):
+        cols = []
+        for c in range(3):
+            blocks = [w[taps[py][a], taps[px][c]] if a in taps[py] and c in taps[px] else zero
+                      for py in (0, 1) for px in (0, 1)]  # fmt: skip
+            cols.append(jnp.concatenate(blocks, axis=-1))  # (in, 4 out), phase-major
+        rows.append(jnp.stack(cols))
+    k = jnp.stack(rows)  # (3, 3, in, 4 out)
+    y = conv2d(x, k, 1, [(1, 1), (1, 1)])
+    y = y.reshape(n, h, wd, 2, 2, cout).transpose(0, 1, 3, 2, 4, 5)
+    return y.reshape(n, 2 * h, 2 * wd, cout) + b
 
 
 def bottleneck_conv_dense(x, w, b):
@@ -157,13 +237,13 @@ class FlowNet(nn.Module):
     def __call__(self, image: Float[Array, "N S S 3"], sbar: Float[Array, " N"]):
         cfg = self.config
         widths = cfg.widths()
-        x = nn.relu(conv(image, *self._param("enc0", 3, 3, widths[0]), 1, 1))
+        x = nn.relu(conv(image, *self._param("enc0", 3, 3, widths[0]), 1, 1, self.fast))
         for i in range(cfg.depth):
             w, b = self._param(f"enc{i + 1}", 4, widths[i], widths[i + 1])
             if self.fast and x.shape[1] == 2:
                 x = bottleneck_conv_dense(x, w, b)
             else:
-                x = conv(x, w, b, 2, 1)
+                x = conv(x, w, b, 2, 1, self.fast)
             x = nn.relu(x)
         x = jnp.concatenate([x, jnp.reshape(sbar, (-1, 1, 1, 1)).astype(x.dtype)], axis=-1)
         cin = widths[-1] + 1
@@ -171,13 +251,15 @@ class FlowNet(nn.Module):
             w, b = self._param(f"dec{i}", 4, cin, widths[i])
             if self.fast and x.shape[1] == 1:
                 x = first_deconv_dense(x, w, b)
+            elif self.fast and x.shape[1] >= 16:
+                x = conv_transpose_phases(x, w, b)
             elif self.fast:
                 x = conv_transpose_subpixel(x, w, b)
             else:
                 x = conv_transpose_plain(x, w, b)
             x = nn.relu(x)
             cin = widths[i]
-        return jnp.tanh(conv(x, *self._param("head", 3, widths[0], 2), 1, 1))
+        return jnp.tanh(conv(x, *self._param("head", 3, widths[0], 2), 1, 1, self.fast))
 
 
 def count_params(config: SynthConfig) -> int:

@@ -34,12 +34,32 @@ def test_transposed_conv_forms_equal_the_definition():
         want = _deconv_loop(x, w, b)
         np.testing.assert_allclose(syn.conv_transpose_plain(x, w, b), want, atol=1e-4)
         np.testing.assert_allclose(syn.conv_transpose_subpixel(x, w, b), want, atol=1e-4)
+        np.testing.assert_allclose(syn.conv_transpose_phases(x, w, b), want, atol=1e-4)
         if h == 1:
             np.testing.assert_allclose(
                 syn.first_deconv_dense(x[:, :, :1], w, b),
                 _deconv_loop(x[:, :, :1], w, b),
                 atol=1e-4,
             )
+
+
+def test_few_channel_conv_equals_xla_conv_with_its_gradient():
+    rng = np.random.default_rng(2)
+    for stride, k, cin, cout in ((1, 3, 3, 4), (2, 4, 2, 3), (1, 2, 4, 2)):
+        x = jnp.asarray(rng.normal(size=(2, 9, 8, cin)), jnp.float32)
+        w = jnp.asarray(rng.normal(size=(k, k, cin, cout)), jnp.float32)
+        pads = ((1, 0), (1, 1)) if k == 2 else ((1, 1), (1, 1))
+        assert cin * cout <= syn.SMALL_CONV  # the fused form is taken
+
+        def loss(fast, x, w, stride=stride, pads=pads):
+            return jnp.sum(jnp.sin(syn.conv2d(x, w, stride, pads, fast)))
+
+        np.testing.assert_allclose(syn.conv2d(x, w, stride, pads), syn.conv2d(x, w, stride, pads,
+                                   fast=False), atol=1e-4)  # fmt: skip
+        g_fast = jax.grad(lambda a, b: loss(True, a, b), argnums=(0, 1))(x, w)
+        g_plain = jax.grad(lambda a, b: loss(False, a, b), argnums=(0, 1))(x, w)
+        for a, b in zip(g_fast, g_plain, strict=True):
+            np.testing.assert_allclose(a, b, atol=1e-4)
 
 
 def test_dense_bottleneck_equals_the_strided_conv():

@@ -1,0 +1,25 @@
+"""`jaxpix bench --quick` runs every comparison end to end (no timing assertions: the numbers
+of a smoke run mean nothing)."""
+
+import json
+import math
+
+from jaxpix import cli
+
+
+def test_bench_quick_writes_the_table(tmp_path, capsys):
+    assert cli.main(["bench", "--quick", "-o", str(tmp_path)]) == 0
+    report = json.loads((tmp_path / "bench.json").read_text())
+    rows = {c["comparison"]: c for c in report["comparisons"]}
+    for key in ("renderer share", "per-trajectory Python loop", "gradient vs forward", "sweep"):
+        assert any(key in name for name in rows), key
+    timed = [c for c in rows.values() if "skipped" not in c]
+    assert all(math.isfinite(c["ratio"]) and c["ratio"] > 0 and c["peer"] for c in timed)
+    # the Python peer does the same work: its states equal the vmapped loop's
+    (py,) = [c for n, c in rows.items() if "Python loop" in n]
+    assert py["max_state_difference"] < 1e-3
+    parts = report["profile"]["parts"]
+    assert len(parts) == 6 and all(p["s"] > 0 for p in parts[:-1])
+    text = (tmp_path / "BENCHMARKS.md").read_text()
+    assert "| comparison |" in text and "Where a closed-loop frame goes" in text
+    assert "target(s) missed" in capsys.readouterr().out
