@@ -131,7 +131,34 @@ def conv2d(x, w, stride: int, pads, fast: bool = True):
 
 def conv(x, w, b, stride: int, padding: int, fast: bool = True):
     """Cross-correlation, NHWC, weights (kh, kw, in, out) (PyTorch Conv2d semantics)."""
+    if fast and stride == 2 and padding == 1 and w.shape[:2] == (4, 4) and x.shape[1] >= 4:
+        return _down_conv(x, w) + b
     return conv2d(x, w, stride, [(padding, padding)] * 2, fast) + b
+
+
+@jax.custom_vjp
+def _down_conv(x, w):
+    """The encoder's stride-2, kernel-4, padding-1 convolution (even input sizes)."""
+    return _xla_conv(x, w, 2, ((1, 1), (1, 1)))
+
+
+def _down_conv_fwd(x, w):
+    return _down_conv(x, w), (x, w)
+
+
+def _down_conv_bwd(res, g):
+    # The input cotangent of this convolution is the transposed convolution of g with the
+    # same kernel, in and out swapped: XLA runs it as a slow dilated convolution, the
+    # phase-stacked and sub-pixel forms run it fast. The kernel's cotangent stays XLA's.
+    x, w = res
+    wt = jnp.swapaxes(w, 2, 3)
+    up = conv_transpose_phases if g.shape[1] >= 16 else conv_transpose_subpixel
+    gx = up(g, wt, jnp.zeros((), g.dtype))
+    gw = jax.vjp(lambda k: _xla_conv(x, k, 2, ((1, 1), (1, 1))), w)[1](g)[0]
+    return gx, gw
+
+
+_down_conv.defvjp(_down_conv_fwd, _down_conv_bwd)
 
 
 def conv_transpose_plain(x, w, b):

@@ -62,6 +62,24 @@ def test_few_channel_conv_equals_xla_conv_with_its_gradient():
             np.testing.assert_allclose(a, b, atol=1e-4)
 
 
+def test_strided_conv_gradient_through_the_fast_transpose():
+    rng = np.random.default_rng(3)
+    for h in (4, 16, 32):  # the sub-pixel and the phase-stacked backward forms
+        x = jnp.asarray(rng.normal(size=(2, h, h, 3)), jnp.float32)
+        w = jnp.asarray(rng.normal(size=(4, 4, 3, 5)), jnp.float32)
+        b = jnp.zeros(5)
+
+        def loss(fast, x, w, b=b):
+            return jnp.sum(jnp.sin(syn.conv(x, w, b, 2, 1, fast)))
+
+        np.testing.assert_allclose(syn.conv(x, w, b, 2, 1), syn.conv(x, w, b, 2, 1, False),
+                                   atol=1e-4)  # fmt: skip
+        g_fast = jax.grad(lambda a, k: loss(True, a, k), argnums=(0, 1))(x, w)
+        g_plain = jax.grad(lambda a, k: loss(False, a, k), argnums=(0, 1))(x, w)
+        for a, c in zip(g_fast, g_plain, strict=True):
+            np.testing.assert_allclose(a, c, atol=2e-4)
+
+
 def test_dense_bottleneck_equals_the_strided_conv():
     rng = np.random.default_rng(1)
     x = rng.normal(size=(3, 2, 2, 5)).astype(np.float32)
