@@ -158,3 +158,32 @@ def markdown(report: dict) -> str:
         cells = ["none" if row[k] is None else f"{row[k]:.3g}" for k in keys]
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
+
+
+def compare_runs(dirs) -> str:
+    """One markdown table over several ``jaxpix tune`` output directories (the same test
+    episodes): the paper's K and the best grid scalar once, then each tuned gain."""
+    keys = ("cost", "abs_steady_state_error_m", "settling_time_s", "settled_fraction",
+            "overshoot_m", "ultimate_bound_m", "collisions")  # fmt: skip
+    head = ["cost", "steady-state error (m)", "settling (s)", "settled", "overshoot (m)",
+            "ultimate bound (m)", "collisions"]  # fmt: skip
+    lines = ["| gain (held-out test episodes) | " + " | ".join(head) + " | vs best scalar |",
+             "|---|" + "---|" * (len(keys) + 1)]  # fmt: skip
+    reports = [json.loads((Path(d) / "tune.json").read_text()) for d in dirs]
+
+    def cells(row):
+        return ["none" if row[k] is None else f"{row[k]:.3g}" for k in keys]
+
+    first = reports[0]["table"]
+    names = list(first)
+    grid_cost = first[names[1]]["cost"]
+    for name in names[:2]:
+        lines.append(f"| {name} | " + " | ".join(cells(first[name])) +
+                     f" | {100 * (first[name]['cost'] / grid_cost - 1):+.0f} % |")  # fmt: skip
+    for r in reports:
+        name = list(r["table"])[2]
+        row = r["table"][name]
+        base = list(r["table"].values())[1]["cost"]
+        lines.append(f"| {name} | " + " | ".join(cells(row)) +
+                     f" | {100 * (row['cost'] / base - 1):+.0f} % |")  # fmt: skip
+    return "\n".join(lines) + "\n"

@@ -42,6 +42,32 @@ def main() -> None:
         plain = _median_ms(jax.jit(syn.conv_transpose_plain), x, w, b)
         fast = _median_ms(jax.jit(syn.conv_transpose_subpixel), x, w, b)
         rows.append((f"transposed conv {h}->{2 * h}, {cin}->{cout}", plain, fast))
+    for h, cin, cout in ((16, 16, 8), (32, 8, 4)):
+        x = jax.random.normal(key, (n, h, h, cin))
+        w = jax.random.normal(key, (4, 4, cin, cout)) * 0.05
+        b = jnp.zeros((cout,))
+        sub = _median_ms(jax.jit(syn.conv_transpose_subpixel), x, w, b)
+        ph = _median_ms(jax.jit(syn.conv_transpose_phases), x, w, b)
+        rows.append((f"transposed conv {h}->{2 * h}, {cin}->{cout}: sub-pixel vs phases", sub, ph))
+    for cin, cout in ((3, 4), (4, 2)):  # the full-resolution first and last layers
+        x = jax.random.normal(key, (n, args.size, args.size, cin))
+        w = jax.random.normal(key, (3, 3, cin, cout)) * 0.1
+        b = jnp.zeros((cout,))
+        xla = jax.jit(lambda x, w, b: syn.conv(x, w, b, 1, 1, fast=False))
+        fused = jax.jit(lambda x, w, b: syn.conv(x, w, b, 1, 1, fast=True))
+        name = f"conv 3x3 {cin}->{cout} at {args.size}px: XLA vs fused"
+        rows.append((name, _median_ms(xla, x, w, b), _median_ms(fused, x, w, b)))
+    for h, cin, cout in ((64, 4, 8), (32, 8, 16)):  # encoder layers, value and gradient
+        x = jax.random.normal(key, (n, h, h, cin))
+        w = jax.random.normal(key, (4, 4, cin, cout)) * 0.05
+        b = jnp.zeros((cout,))
+
+        def grad(fast, b=b):
+            f = lambda a, k: jnp.sum(syn.conv(a, k, b, 2, 1, fast=fast) ** 2)  # noqa: E731
+            return jax.jit(jax.grad(f, argnums=(0, 1)))
+
+        rows.append((f"stride-2 conv {h}->{h // 2}, {cin}->{cout}, gradient",
+                     _median_ms(grad(False), x, w), _median_ms(grad(True), x, w)))  # fmt: skip
     x = jax.random.normal(key, (n, 2, 2, 1024))
     w = jax.random.normal(key, (4, 4, 1024, 2048)) * 0.01
     b = jnp.zeros((2048,))
@@ -64,6 +90,17 @@ def main() -> None:
             _median_ms(jax.jit(syn.FlowNet(cfg, fast=True).apply), params, img, sbar),
         )
     )
+    target = jax.random.uniform(key, img.shape)
+
+    def step(fast):
+        def loss(p):
+            flow = syn.FlowNet(cfg, fast=fast).apply(p, img, sbar)
+            return jnp.mean(jnp.abs(jax.vmap(syn.warp)(img, flow) - target))
+
+        return jax.jit(jax.grad(loss))
+
+    rows.append((f"whole network {args.size}px x{args.mult:g}, gradient of L1",
+                 _median_ms(step(False), params), _median_ms(step(True), params)))  # fmt: skip
     print(f"# batch {n}; {jax.devices()[0].device_kind}; jax {jax.__version__}")
     print("| op | plain ms | fast ms | fast / plain |")
     print("|---|---|---|---|")

@@ -239,7 +239,10 @@ def bench_frame(p: Problem, cfg: BenchSettings) -> tuple[list[dict], dict]:
         "batch": b,
         "parts": [{"part": k, "s": v, "share": v / frame} for k, v in times.items()],
     }
-    profile["parts"].append({"part": "rest (scan, remat, event, summaries)",
+    # Timed alone, each part pays its own pass over memory; inside the loop XLA fuses across
+    # them, so the parts can add up to more than the frame (a negative remainder).
+    profile["parts"].append({"part": "remainder: the frame minus the parts (scan, event; "
+                             "negative where the loop fuses parts)",
                              "s": frame - sum(times.values()),
                              "share": 1 - sum(times.values()) / frame})  # fmt: skip
 
