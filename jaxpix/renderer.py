@@ -372,7 +372,12 @@ def draw_leader(
     # image, instead of a scan (or segment sums, serial scatters on the CPU backend) that
     # writes the whole image once per layer. Parts of one layer add their coverage, and their
     # colours mix by coverage; a one-part layer keeps its single colour.
-    image = background
+    # "Over" is associative: the car alone gives a premultiplied colour P and a transmittance
+    # T, and the image is background * T + P. The background then meets the car in one
+    # elementwise step instead of flowing through every layer (which made XLA's fusions
+    # recompute the background: drawing the car cost 10x its own time).
+    paint_all = jnp.zeros(cover.shape[1:] + (3,), cover.dtype)
+    trans = jnp.ones(cover.shape[1:], cover.dtype)
     keep = jnp.ones(cover.shape[1:], cover.dtype)  # 1 - silhouette so far
     for layer in range(LEADER_LAYERS[-1] + 1):
         parts = [p for p, lay in enumerate(LEADER_LAYERS) if lay == layer]
@@ -385,9 +390,11 @@ def draw_leader(
         a = jnp.minimum(a, 1.0)
         opacity = jnp.max(jnp.stack([quads.opacity[p] for p in parts]))
         solid = jnp.max(jnp.stack([quads.solid[p] for p in parts]))
-        image = image * (1.0 - a * opacity)[..., None] + (a * opacity)[..., None] * colour
+        paint_all = paint_all * (1.0 - a * opacity)[..., None] + (a * opacity)[..., None] * colour
+        trans = trans * (1.0 - a * opacity)
         keep = keep * (1.0 - a * solid)
     silhouette = 1.0 - keep
+    image = background * trans[..., None] + paint_all
     return jnp.clip(image, 0.0, 1.0), silhouette
 
 
