@@ -246,9 +246,12 @@ def bench_frame(p: Problem, cfg: BenchSettings) -> tuple[list[dict], dict]:
                              "s": frame - sum(times.values()),
                              "share": 1 - sum(times.values()) / frame})  # fmt: skip
 
-    t1, _ = _alternate(
-        lambda: jax.block_until_ready(render1(cam, scene.street, scene.leader, 10.0, 3.0)),
-        whole, max(1, cfg.repeats // 2))  # fmt: skip
+    def render_calls(k=20):  # a block of calls: one call right after the loop runs cold
+        for _ in range(k):
+            jax.block_until_ready(render1(cam, scene.street, scene.leader, 10.0, 3.0))
+
+    t1, _ = _alternate(render_calls, whole, max(1, cfg.repeats // 2))
+    t1 /= 20
     t_render = times["render (camera image)"]
     rows = [
         _row(
