@@ -17,6 +17,8 @@ XLA-friendly forms of the same linear maps (tests check them against the plain f
   of shifted multiply-adds that XLA fuses, with XLA's convolution VJP as its backward pass;
 * the encoder's last layer (a 4 x 4 kernel over a zero-padded 2 x 2 map) and the decoder's
   first (1 x 1 -> 2 x 2) touch only four kernel taps: dense matrix products.
+The few-channel and stride-2 forms carry custom VJPs, so the fast network supports reverse
+mode (grad, vjp) but not forward mode (jvp, jacfwd): use ``FlowNet(fast=False)`` for that.
 Kernels use PyTorch's layouts and semantics (weights ``(kh, kw, in, out)`` here), so the
 authors' weights map one to one.
 """
