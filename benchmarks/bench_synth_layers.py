@@ -35,20 +35,18 @@ def main() -> None:
     key = jax.random.key(0)
     rows = []
     n = args.batch
-    for h, cin, cout in ((4, 256, 128), (8, 128, 64), (16, 64, 32), (32, 32, 16)):
+    # the paper's decoder widths, then the default network's high-resolution ones, where the
+    # phase-stacked form takes over from the sub-pixel one (PHASES_FROM)
+    shapes = ((4, 256, 128), (8, 128, 64), (16, 64, 32), (32, 32, 16), (16, 16, 8), (32, 8, 4))
+    for h, cin, cout in shapes:
         x = jax.random.normal(key, (n, h, h, cin))
         w = jax.random.normal(key, (4, 4, cin, cout)) * 0.05
         b = jnp.zeros((cout,))
         plain = _median_ms(jax.jit(syn.conv_transpose_plain), x, w, b)
-        fast = _median_ms(jax.jit(syn.conv_transpose_subpixel), x, w, b)
-        rows.append((f"transposed conv {h}->{2 * h}, {cin}->{cout}", plain, fast))
-    for h, cin, cout in ((16, 16, 8), (32, 8, 4)):
-        x = jax.random.normal(key, (n, h, h, cin))
-        w = jax.random.normal(key, (4, 4, cin, cout)) * 0.05
-        b = jnp.zeros((cout,))
-        sub = _median_ms(jax.jit(syn.conv_transpose_subpixel), x, w, b)
-        ph = _median_ms(jax.jit(syn.conv_transpose_phases), x, w, b)
-        rows.append((f"transposed conv {h}->{2 * h}, {cin}->{cout}: sub-pixel vs phases", sub, ph))
+        for name, form in (("sub-pixel", syn.conv_transpose_subpixel),
+                           ("phases", syn.conv_transpose_phases)):  # fmt: skip
+            fast = _median_ms(jax.jit(form), x, w, b)
+            rows.append((f"transposed conv {h}->{2 * h}, {cin}->{cout}, {name}", plain, fast))
     for cin, cout in ((3, 4), (4, 2)):  # the full-resolution first and last layers
         x = jax.random.normal(key, (n, args.size, args.size, cin))
         w = jax.random.normal(key, (3, 3, cin, cout)) * 0.1

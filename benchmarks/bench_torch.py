@@ -64,7 +64,8 @@ def torch_model(config: jp.SynthConfig):
     return Net()
 
 
-def _median(fn, repeats: int) -> float:
+def median_seconds(fn, repeats: int) -> float:
+    """Median wall time of ``fn()`` over ``repeats`` calls."""
     ts = []
     for _ in range(repeats):
         t = time.perf_counter()
@@ -127,8 +128,8 @@ def compare(config_name: str, batch: int, repeats: int = 5) -> list[dict]:
     for what, jf, tf in (("forward", jax_fwd, torch_fwd), ("train step", jax_step, torch_step)):
         tj, tt = [], []
         for _ in range(repeats):  # alternate, so both see the same machine state
-            tj.append(_median(jf, 1))
-            tt.append(_median(tf, 1))
+            tj.append(median_seconds(jf, 1))
+            tt.append(median_seconds(tf, 1))
         j, t = float(np.median(tj)), float(np.median(tt))
         rows.append(
             {

@@ -34,6 +34,7 @@ import numpy as np
 from tqdm.auto import tqdm
 
 import jaxpix as jp
+from benchmarks.bench_torch import median_seconds
 from jaxpix.images import atomic_write
 
 _PAPER_K = np.float32(jp.PAPER_GAIN)
@@ -62,22 +63,13 @@ class BenchSettings:
                    torch_batches=(1, 2))  # fmt: skip
 
 
-def _median(fn, repeats: int) -> float:
-    ts = []
-    for _ in range(repeats):
-        t = time.perf_counter()
-        fn()
-        ts.append(time.perf_counter() - t)
-    return float(np.median(ts))
-
-
 def _alternate(a, b, repeats: int) -> tuple[float, float]:
     """Medians of ``a`` and ``b``, called alternately after one warm-up call of each."""
     a(), b()
     ta, tb = [], []
     for _ in range(repeats):
-        ta.append(_median(a, 1))
-        tb.append(_median(b, 1))
+        ta.append(median_seconds(a, 1))
+        tb.append(median_seconds(b, 1))
     return float(np.median(ta)), float(np.median(tb))
 
 
@@ -190,7 +182,7 @@ def bench_frame(p: Problem, cfg: BenchSettings) -> tuple[list[dict], dict]:
     spacing = dyn.spacing(x0s)
     pos = x0s[:, 3]
 
-    render1 = jax.jit(jp.render, static_argnums=())
+    render1 = jax.jit(jp.render)
     render_b = jax.jit(jax.vmap(lambda s, q: jp.render(cam, scene.street, scene.leader, s, q)))
     ys = render_b(spacing, pos)
     synth = jax.jit(lambda y, s: p.synth.batch(y, s))
@@ -203,18 +195,8 @@ def bench_frame(p: Problem, cfg: BenchSettings) -> tuple[list[dict], dict]:
 
     control = jax.jit(control)
     us = control(ybar, ys, y0)
-    import diffrax
-
-    term = diffrax.ODETerm(lambda t, x, u: dyn.vector_field(x, u))
-
-    @jax.jit
-    def ode(xs, us):
-        def one(x, u):
-            sol = diffrax.diffeqsolve(term, diffrax.Tsit5(), 0.0, p.sim.dt, p.sim.dt, x, args=u,
-                                      saveat=diffrax.SaveAt(t1=True))  # fmt: skip
-            return sol.ys[-1]
-
-        return jax.vmap(one)(xs, us)
+    step = _ode_step(p)
+    ode = jax.jit(jax.vmap(lambda x, u: step(x, u, 0.0)))
 
     parts = {
         "render (camera image)": lambda: jax.block_until_ready(render_b(spacing, pos)),
@@ -230,9 +212,9 @@ def bench_frame(p: Problem, cfg: BenchSettings) -> tuple[list[dict], dict]:
     for f in parts.values():
         f()
     for _ in range(cfg.repeats):  # interleaved with the whole loop
-        t_whole.append(_median(whole, 1) / (b * n))
+        t_whole.append(median_seconds(whole, 1) / (b * n))
         for k, f in parts.items():
-            times[k] += _median(f, 1) / b / cfg.repeats
+            times[k] += median_seconds(f, 1) / b / cfg.repeats
     frame = float(np.median(t_whole))
     profile = {
         "frame_s": frame,
@@ -274,19 +256,25 @@ def bench_frame(p: Problem, cfg: BenchSettings) -> tuple[list[dict], dict]:
     return rows, profile
 
 
-def python_stages(p: Problem):
-    """The per-trajectory peer's stages, each its own jitted call: camera, synthesizer (one
-    image), control, ODE step over one frame interval."""
+def _ode_step(p: Problem):
+    """The state one frame interval on, force ``u`` held (Tsit5, one step, as the loop)."""
     import diffrax
 
-    cam, scene, dyn = p.camera, p.scene, p.dyn
-    term = diffrax.ODETerm(lambda t, x, u: dyn.vector_field(x, u))
+    term = diffrax.ODETerm(lambda t, x, u: p.dyn.vector_field(x, u))
 
     def step(x, u, t0):
         sol = diffrax.diffeqsolve(term, diffrax.Tsit5(), t0, t0 + p.sim.dt, p.sim.dt, x, args=u,
                                   saveat=diffrax.SaveAt(t1=True))  # fmt: skip
         return sol.ys[-1]
 
+    return step
+
+
+def python_stages(p: Problem):
+    """The per-trajectory peer's stages, each its own jitted call: camera, synthesizer (one
+    image), control, ODE step over one frame interval."""
+    cam, scene, dyn = p.camera, p.scene, p.dyn
+    step = _ode_step(p)
     return {
         "render": jax.jit(lambda s, q: jp.render(cam, scene.street, scene.leader, s, q)),
         "synth": jax.jit(lambda y, s: p.synth(y, s)),
@@ -350,7 +338,8 @@ def bench_gradient(p: Problem, cfg: BenchSettings) -> list[dict]:
         return jnp.mean(traj.x[..., 1] ** 2)
 
     k = jnp.float32(jp.PAPER_GAIN)
-    # the forward pass is the loop the other comparisons run, with the same cost on top
+    # the forward pass compiled on its own, for XLA's memory figure; the smoke run skips that
+    # compilation and times the loop the other comparisons already compiled
     fwd = jax.jit(cost).lower(k).compile() if not cfg.quick else None
     rss_fwd = _peak_rss_gb()
     grad = jax.jit(jax.grad(cost)).lower(k).compile()
@@ -374,7 +363,7 @@ def bench_sweep(p: Problem, cfg: BenchSettings) -> tuple[list[dict], list[dict]]
                                      config=p.sim, chunk=chunk, progress=False)  # fmt: skip
         if not rows:
             run(x0s[:chunk])  # compile
-        t = _median(run, 1 if n > 256 else max(1, cfg.repeats // 2))
+        t = median_seconds(run, 1 if n > 256 else max(1, cfg.repeats // 2))
         rows.append({"initial_conditions": n, "s": t, "s_per_run": t / n})
     base = rows[0]
     big = rows[-1]

@@ -39,10 +39,18 @@ def latest_step(directory) -> int | None:
         return mngr.latest_step()
 
 
-def restore_checkpoint(directory, like, config: dict | None = None):
+def restore_checkpoint(
+    directory,
+    like,
+    config: dict | None = None,
+    *,
+    holds: str = "a model with config",
+    fix: str = "load it with its own config or train a new one",
+):
     """Restore ``(state, step, saved_config)`` from the newest step in ``directory``. ``like``
     is a pytree with the state's structure, shapes and dtypes (arrays or ShapeDtypeStructs).
-    With ``config`` given, the saved model config must equal it."""
+    With ``config`` given, the saved config must equal it; ``holds`` and ``fix`` word the
+    error when it does not."""
     step = latest_step(directory)
     if step is None:
         raise JaxpixError(
@@ -55,8 +63,8 @@ def restore_checkpoint(directory, like, config: dict | None = None):
             saved_config = saved["config"]
             if config is not None and saved_config != config:
                 raise JaxpixError(
-                    f"checkpoint in {str(directory)!r} holds a model with config {saved_config}, "
-                    f"not {config}; load it with its own config or train a new one"
+                    f"checkpoint in {str(directory)!r} holds {holds} {saved_config}, "
+                    f"not {config}; {fix}"
                 )
             out = mngr.restore(
                 step, args=ocp.args.Composite(state=ocp.args.StandardRestore(abstract))

@@ -368,14 +368,11 @@ def draw_leader(
     same position differ only by where the car is)."""
     quads = leader_quads(leader, jnp.maximum(spacing, camera.near))
     cover = jax.vmap(lambda g: quad_coverage(camera, g))(quads.geom)
-    # The layers are static and few: an unrolled "over" that XLA fuses into one pass over the
-    # image, instead of a scan (or segment sums, serial scatters on the CPU backend) that
-    # writes the whole image once per layer. Parts of one layer add their coverage, and their
-    # colours mix by coverage; a one-part layer keeps its single colour.
-    # "Over" is associative: the car alone gives a premultiplied colour P and a transmittance
-    # T, and the image is background * T + P. The background then meets the car in one
-    # elementwise step instead of flowing through every layer (which made XLA's fusions
-    # recompute the background: drawing the car cost 10x its own time).
+    # The layers are static and few: an unrolled "over" that XLA fuses, instead of segment
+    # sums and a scan over layers (0.6-1.0 ms against 0.06 ms per 64 x 64 frame, vmapped).
+    # Parts of one layer add their coverage and mix their colours by coverage; a one-part
+    # layer keeps its single colour. "Over" is associative: the car alone gives a
+    # premultiplied colour P and a transmittance T, and the image is background * T + P.
     paint_all = jnp.zeros(cover.shape[1:] + (3,), cover.dtype)
     trans = jnp.ones(cover.shape[1:], cover.dtype)
     keep = jnp.ones(cover.shape[1:], cover.dtype)  # 1 - silhouette so far

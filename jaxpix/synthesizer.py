@@ -73,9 +73,12 @@ class SynthConfig:
 
 # Below this many channel products (in x out) a convolution runs as unrolled shifted
 # multiply-adds that XLA fuses into one pass over the image: XLA's CPU convolution is 3-4x
-# slower at 2-8 channels (the full-resolution first, last and upsampling layers, which take
-# most of the network's time; benchmarks/bench_synth_layers.py).
+# slower at 2-4 channels (the full-resolution first and last layers, half the default
+# network's forward time; benchmarks/bench_synth_layers.py). At 32 products and more the
+# unrolled form is slower than XLA's.
 SMALL_CONV = 16
+# From this input size up, a transposed convolution runs phase-stacked, below it sub-pixel.
+PHASES_FROM = 16
 
 
 def _xla_conv(x, w, stride: int, pads):
@@ -154,8 +157,7 @@ def _down_conv_bwd(res, g):
     # phase-stacked and sub-pixel forms run it fast. The kernel's cotangent stays XLA's.
     x, w = res
     wt = jnp.swapaxes(w, 2, 3)
-    up = conv_transpose_phases if g.shape[1] >= 16 else conv_transpose_subpixel
-    gx = up(g, wt, jnp.zeros((), g.dtype))
+    gx = conv_transpose_fast(g, wt, jnp.zeros((), g.dtype))
     gw = jax.vjp(lambda k: _xla_conv(x, k, 2, ((1, 1), (1, 1))), w)[1](g)[0]
     return gx, gw
 
@@ -223,6 +225,13 @@ def conv_transpose_phases(x, w, b):
     return y.reshape(n, 2 * h, 2 * wd, cout) + b
 
 
+def conv_transpose_fast(x, w, b):
+    """``conv_transpose_plain`` in whichever fast form suits the input size."""
+    if x.shape[1] >= PHASES_FROM:
+        return conv_transpose_phases(x, w, b)
+    return conv_transpose_subpixel(x, w, b)
+
+
 def bottleneck_conv_dense(x, w, b):
     """The encoder's last layer, 4x4 kernel, stride 2, padding 1, on a 2 x 2 map -> 1 x 1:
     only kernel taps 1..2 x 1..2 meet the input, so it is one dense product."""
@@ -280,10 +289,8 @@ class FlowNet(nn.Module):
             w, b = self._param(f"dec{i}", 4, cin, widths[i])
             if self.fast and x.shape[1] == 1:
                 x = first_deconv_dense(x, w, b)
-            elif self.fast and x.shape[1] >= 16:
-                x = conv_transpose_phases(x, w, b)
             elif self.fast:
-                x = conv_transpose_subpixel(x, w, b)
+                x = conv_transpose_fast(x, w, b)
             else:
                 x = conv_transpose_plain(x, w, b)
             x = nn.relu(x)

@@ -275,9 +275,8 @@ def _save_state(directory, saved, meta) -> None:
     directory.mkdir(parents=True, exist_ok=True)
     atomic_write(directory / "history.json",
                  lambda t: Path(t).write_text(json.dumps(history)))  # fmt: skip
-    tree = {"theta": theta, "opt": opt_state, "best": best,
-            "scalars": jnp.asarray([best_val, bad, first, step], jnp.float64
-                                   if jax.config.jax_enable_x64 else jnp.float32)}  # fmt: skip
+    scalars = jnp.asarray([best_val, bad, first], dtype=float)  # float32, or float64 under x64
+    tree = {"theta": theta, "opt": opt_state, "best": best, "scalars": scalars}
     save_checkpoint(directory, step, tree, meta, max_to_keep=2)
 
 
@@ -290,21 +289,16 @@ def _restore_state(directory, theta, opt_state, meta):
         "theta": theta,
         "opt": opt_state,
         "best": theta,
-        "scalars": jnp.zeros(4, jnp.float64 if jax.config.jax_enable_x64 else jnp.float32),
+        "scalars": jnp.zeros(3, dtype=float),
     }
-    try:
-        tree, step, _ = restore_checkpoint(directory, like, meta)
-    except JaxpixError as e:
-        if "holds a model with config" in str(e):
-            raise JaxpixError(
-                f"{str(directory)!r} holds a tuning run with other settings; resume it with "
-                "its own settings or use a new output directory"
-            ) from None
-        raise
+    tree, step, _ = restore_checkpoint(
+        directory, like, meta, holds="a tuning run with settings",
+        fix="resume it with its own settings or use a new output directory",
+    )  # fmt: skip
     # orbax returns arrays committed to a device, which jit keys apart from the uncommitted
     # ones a fresh run passes: a resumed run would compile the whole loop again
     tree = jax.tree_util.tree_map(lambda a: jnp.asarray(np.asarray(a)), tree)
-    best_val, bad, first, _ = (float(v) for v in np.asarray(tree["scalars"]))
+    best_val, bad, first = (float(v) for v in np.asarray(tree["scalars"]))
     hist_file = Path(directory) / "history.json"
     history = json.loads(hist_file.read_text()) if hist_file.exists() else []
     history = [h for h in history if h["step"] <= step]

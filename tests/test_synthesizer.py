@@ -43,6 +43,18 @@ def test_transposed_conv_forms_equal_the_definition():
             )
 
 
+def _same_value_and_gradient(layer, x, w, atol):
+    """``layer(x, w, fast)``: the fast form's value and gradient (through a nonlinear loss)
+    equal the plain XLA form's."""
+    np.testing.assert_allclose(layer(x, w, True), layer(x, w, False), atol=atol)
+
+    def grad(fast):
+        return jax.grad(lambda a, k: jnp.sum(jnp.sin(layer(a, k, fast))), argnums=(0, 1))(x, w)
+
+    for a, b in zip(grad(True), grad(False), strict=True):
+        np.testing.assert_allclose(a, b, atol=atol)
+
+
 def test_few_channel_conv_equals_xla_conv_with_its_gradient():
     rng = np.random.default_rng(2)
     for stride, k, cin, cout in ((1, 3, 3, 4), (2, 4, 2, 3), (1, 2, 4, 2)):
@@ -50,16 +62,9 @@ def test_few_channel_conv_equals_xla_conv_with_its_gradient():
         w = jnp.asarray(rng.normal(size=(k, k, cin, cout)), jnp.float32)
         pads = ((1, 0), (1, 1)) if k == 2 else ((1, 1), (1, 1))
         assert cin * cout <= syn.SMALL_CONV  # the fused form is taken
-
-        def loss(fast, x, w, stride=stride, pads=pads):
-            return jnp.sum(jnp.sin(syn.conv2d(x, w, stride, pads, fast)))
-
-        np.testing.assert_allclose(syn.conv2d(x, w, stride, pads), syn.conv2d(x, w, stride, pads,
-                                   fast=False), atol=1e-4)  # fmt: skip
-        g_fast = jax.grad(lambda a, b: loss(True, a, b), argnums=(0, 1))(x, w)
-        g_plain = jax.grad(lambda a, b: loss(False, a, b), argnums=(0, 1))(x, w)
-        for a, b in zip(g_fast, g_plain, strict=True):
-            np.testing.assert_allclose(a, b, atol=1e-4)
+        _same_value_and_gradient(
+            lambda a, k, fast, s=stride, p=pads: syn.conv2d(a, k, s, p, fast), x, w, 1e-4
+        )
 
 
 def test_strided_conv_gradient_through_the_fast_transpose():
@@ -67,17 +72,9 @@ def test_strided_conv_gradient_through_the_fast_transpose():
     for h in (4, 16, 32):  # the sub-pixel and the phase-stacked backward forms
         x = jnp.asarray(rng.normal(size=(2, h, h, 3)), jnp.float32)
         w = jnp.asarray(rng.normal(size=(4, 4, 3, 5)), jnp.float32)
-        b = jnp.zeros(5)
-
-        def loss(fast, x, w, b=b):
-            return jnp.sum(jnp.sin(syn.conv(x, w, b, 2, 1, fast)))
-
-        np.testing.assert_allclose(syn.conv(x, w, b, 2, 1), syn.conv(x, w, b, 2, 1, False),
-                                   atol=1e-4)  # fmt: skip
-        g_fast = jax.grad(lambda a, k: loss(True, a, k), argnums=(0, 1))(x, w)
-        g_plain = jax.grad(lambda a, k: loss(False, a, k), argnums=(0, 1))(x, w)
-        for a, c in zip(g_fast, g_plain, strict=True):
-            np.testing.assert_allclose(a, c, atol=2e-4)
+        _same_value_and_gradient(
+            lambda a, k, fast: syn.conv(a, k, jnp.zeros(5), 2, 1, fast), x, w, 2e-4
+        )
 
 
 def test_dense_bottleneck_equals_the_strided_conv():

@@ -161,7 +161,7 @@ def test_tune_resumes_where_it_stopped(tmp_path):
         np.testing.assert_allclose(a, b, rtol=1e-5)
     assert [h["step"] for h in again.history] == [h["step"] for h in whole.history]
     np.testing.assert_allclose(again.best_val, whole.best_val, rtol=1e-5)
-    with pytest.raises(jp.JaxpixError, match="other settings"):
+    with pytest.raises(jp.JaxpixError, match="holds a tuning run with settings"):
         tune(start, CAM, train, val, steps=6, state_dir=tmp_path / "s", **{**kw, "lr": 0.2})
 
 
