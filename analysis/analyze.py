@@ -162,9 +162,10 @@ def analyze(out_dir, settings: AnalyzeSettings | None = None, *, progress: bool 
     scene = jp.Scene(camera, jp.get_street(cfg.street), leader)
     ctrl = jp.PixelController(gain, kind).check(camera)
     ref = jp.LearnedReference(synth, background="synth")
-    x0s = initial_grid(dyn, cfg.x2_range, cfg.x3_range, cfg.grid)
+    inits = initial_grid(dyn, cfg.x2_range, cfg.x3_range, cfg.grid)
+    x0s = np.asarray(dyn.error_state(inits))  # this plant's (x1, x2, x3, p), for the plots
     sim = jp.SimConfig(duration=cfg.duration, fps=cfg.fps)
-    summ = sweep(scene, dyn, ctrl, x0s, reference=ref, config=sim, progress=progress)
+    summ = sweep(scene, dyn, ctrl, inits, reference=ref, config=sim, progress=progress)
     collided = np.asarray(summ.collided)
     ub = np.asarray(summ.ultimate_bound_state)
     arrays = {k: np.asarray(getattr(summ, k)) for k in summ.__dataclass_fields__}

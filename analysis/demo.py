@@ -1,8 +1,10 @@
 """The main job, ``jaxpix demo``: the paper end to end from the shipped synthesizer in a few
 minutes on a laptop CPU.
 
-1. Fig. 9: s̄ = 10 and 20 m from s = 10 m with the paper's gain, oracle and learned
-   reference, on a training and a held-out street (``fig9.png``, ``fig9.md``);
+1. Fig. 9 in the seed paper's scenario (the seed plant, from rest 10 m apart, the leader at
+   walking pace and braked to a stop at 148 s, 200 s at the demo's frame rate): s̄ = 10 and
+   20 m with the paper's gain, oracle and learned reference, on a training and a held-out
+   street (``fig9.png``, ``fig9.md``);
 2. the theory for s̄ = 10 m: assumptions A1-A6, Lemma 1, Theorem 2 against a vmapped sweep
    of the learned loop (``analysis/report.md``, figures);
 3. a heatmap of the sweep's steady-state error (``sweep.png``);
@@ -49,13 +51,16 @@ def demo(
     t0 = time.perf_counter()
     timings = {}
     cases, controllers = DEMO_CASES, ("plain", "generalized")
+    # the seed's scenario whole (200 s, leader stop at 148 s) at the demo's frame rate
+    scenario = fig9.SCENARIOS["seed"].replace(fps=fps)
     if quick:  # a smoke run: the fewest compilations that still touch every step
         duration, fps, grid = 2.0, 5.0, (2, 2)
         cases, controllers = DEMO_CASES[:1], ("generalized",)
+        scenario = scenario.replace(duration=duration, fps=fps, window=(0.0, None), stop=None)
 
     # 1. Fig. 9
     t = time.perf_counter()
-    rows = fig9.run(out, duration=duration, fps=fps, cases=cases, checkpoint=checkpoint,
+    rows = fig9.run(out, scenario=scenario, cases=cases, checkpoint=checkpoint,
                     controllers=controllers, progress=progress)  # fmt: skip
     timings["fig9_s"] = time.perf_counter() - t
 
@@ -80,7 +85,7 @@ def demo(
     dyn = jp.CarFollowing(sbar=10.0)
     ctrl = jp.PixelController(jp.PAPER_GAIN, "generalized")
     ref = jp.LearnedReference(synth, background="synth")
-    traj = jp.simulate(scene, dyn, ctrl, dyn.state(10.0, 0.0, 0.0), reference=ref,
+    traj = jp.simulate(scene, dyn, ctrl, jp.InitialState(10.0), reference=ref,
                        config=jp.SimConfig(duration=duration, fps=fps))  # fmt: skip
     animate_run(scene, dyn, ctrl, ref, traj, out / "loop.gif")
     timings["animation_s"] = time.perf_counter() - t
@@ -120,7 +125,7 @@ def _markdown(s: dict, duration: float) -> str:
         + "(" + ", ".join(f"{k[:-2]} {v:.0f} s" for k, v in s["timings"].items()
                           if k != "total_s") + ").",
         "",
-        f"## Fig. 9: closed loop from pixels ({duration:g} s, paper's gain)",
+        "## Fig. 9: closed loop from pixels (the seed's scenario, paper's gain)",
         "",
         fig9.markdown(s["fig9"]),
         "![Fig. 9](fig9.png)",

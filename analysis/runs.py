@@ -19,6 +19,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 import jaxpix as jp  # noqa: E402
+from jaxpix.dynamics import parse_profile  # noqa: E402
 from jaxpix.images import atomic_write  # noqa: E402
 from jaxpix.stability import summary_dict  # noqa: E402
 
@@ -68,12 +69,14 @@ class LoopSettings:
     gain_file: str | None = None  # a tuned gain (jaxpix tune -o DIR: DIR/gain), replaces gain
     reference: str = "oracle"  # or "learned" (the synthesizer; its size sets the camera's)
     checkpoint: str | None = None
+    plant: str = "road"  # or "seed" (jaxpix.Plant)
+    leader_profile: str = "cruise"  # jaxpix.LeaderProfile.parse: cruise, seed, brake:T:D, ...
 
     def build(self):
         """``(scene, dynamics, controller, config)``, checked (one-line errors)."""
         camera = jp.Camera(width=self.width, height=self.height).check()
         scene = jp.Scene(camera, jp.get_street(self.street), jp.get_leader(self.leader).check())
-        dyn = jp.CarFollowing(sbar=self.sbar, feedforward=self.feedforward).check()
+        dyn = self.dynamics()
         if self.gain_file:
             from jaxpix.gains import load_gain
 
@@ -85,6 +88,13 @@ class LoopSettings:
             duration=self.duration, fps=self.fps, mode=self.mode, background=self.background
         )
         return scene, dyn, ctrl, config
+
+    def dynamics(self):
+        """The plant with this run's s̄, feedforward and leader profile, checked."""
+        profile = parse_profile(self.leader_profile)
+        return jp.plant(
+            self.plant, sbar=self.sbar, feedforward=self.feedforward, profile=profile
+        ).check()
 
     def make_reference(self):
         if self.reference == "oracle":
@@ -128,11 +138,12 @@ def simulate_run(
     ``trajectory.csv``, ``trajectory.png`` and ``summary.json``."""
     st = settings or LoopSettings()
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
     scene, dyn, ctrl, config = st.build()
-    x0 = dyn.state(s0, v1_0, v2_0)
+    init = jp.InitialState(s0, v1_0, v2_0).check(config.s_min)
+    ref = st.make_reference()
+    out.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()
-    traj = jp.simulate(scene, dyn, ctrl, x0, reference=st.make_reference(), config=config)
+    traj = jp.simulate(scene, dyn, ctrl, init, reference=ref, config=config)
     traj.x.block_until_ready()
     wall = time.perf_counter() - start
     buf = io.StringIO()
@@ -175,25 +186,25 @@ def sweep_run(
     ``sweep.png`` (heatmap of the ultimate bound, collisions marked)."""
     st = settings or LoopSettings(duration=20.0, fps=20.0, controller="generalized")
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
     scene, dyn, ctrl, config = st.build()
-    x0s = jp.initial_grid(dyn, x2_range, x3_range, grid, x1=x1)
+    inits = jp.initial_grid(dyn, x2_range, x3_range, grid, x1=x1)
+    ref = st.make_reference()
     start = time.perf_counter()
-    summ = jp.sweep(
-        scene, dyn, ctrl, x0s, reference=st.make_reference(), config=config, chunk=chunk
-    )
+    summ = jp.sweep(scene, dyn, ctrl, inits, reference=ref, config=config, chunk=chunk)
+    out.mkdir(parents=True, exist_ok=True)
     wall = time.perf_counter() - start
     per = summary_dict(summ)
     bound = np.asarray(summ.ultimate_bound_m).reshape(grid)
     collided = np.asarray(summ.collided).reshape(grid)
     ok = ~collided
     aggregate = {
-        "runs": int(x0s.shape[0]),
+        "runs": len(inits),
         "collisions": int(collided.sum()),
+        "min_spacing_m": float(np.min(summ.min_spacing_m)),
         "ultimate_bound_m_max": float(bound[ok].max()) if ok.any() else None,
         "ultimate_bound_m_median": float(np.median(bound[ok])) if ok.any() else None,
         "wall_time_s": wall,
-        "runs_per_s": x0s.shape[0] / wall,
+        "runs_per_s": len(inits) / wall,
         "devices": len(jax.devices()),
     }
     result = {
@@ -202,7 +213,9 @@ def sweep_run(
             "x2": list(map(float, np.linspace(*x2_range, grid[0]))),
             "x3": list(map(float, np.linspace(*x3_range, grid[1]))),
         },
-        "initial_states": x0s.tolist(),
+        "initial_states": {  # physical: spacing m, speeds m/s, position m
+            k: np.asarray(v).tolist() for k, v in dataclasses.asdict(inits).items()
+        },
         "runs": per,
         "settings": {**st.to_dict(), "x1": x1},
     }

@@ -24,6 +24,7 @@ import numpy as np  # noqa: E402
 import jaxpix as jp  # noqa: E402
 from analysis.runs import json_ready  # noqa: E402
 from jaxpix.checkpoints import latest_step  # noqa: E402
+from jaxpix.dynamics import parse_profile  # noqa: E402
 from jaxpix.gains import ScalarGain, initial_gain, save_gain  # noqa: E402
 from jaxpix.images import atomic_write  # noqa: E402
 from jaxpix.tuning import CostConfig, evaluate, make_episodes, tune  # noqa: E402
@@ -46,6 +47,12 @@ class TuneSettings:
     seed: int = 0
     checkpoint: str | None = None
     size: int | None = None  # oracle only; the learned reference uses the synthesizer's
+    plant: str = "road"  # or "seed" (jaxpix.Plant)
+    leader_profile: str = "cruise"  # jaxpix.LeaderProfile.parse
+
+    def dynamics(self) -> jp.CarFollowing:
+        profile = parse_profile(self.leader_profile)
+        return jp.plant(self.plant, feedforward=True, profile=profile).check()
 
 
 def _setup(cfg: TuneSettings):
@@ -61,11 +68,12 @@ def _setup(cfg: TuneSettings):
     camera = jp.Camera(width=size, height=size)
     key = jax.random.key(cfg.seed)
     k1, k2, k3 = jax.random.split(key, 3)
-    train = make_episodes(jp.TRAIN_STREETS, jp.TRAIN_COLOURS, (10.0, 20.0), cfg.n_train, k1)
-    val = make_episodes(jp.TRAIN_STREETS, jp.TRAIN_COLOURS, (10.0, 20.0), cfg.n_val, k2)
-    test = make_episodes(jp.HELDOUT_STREETS, HELDOUT_COLOURS, (15.0,), cfg.n_test, k3)
+    dyn = cfg.dynamics()
+    train = make_episodes(jp.TRAIN_STREETS, jp.TRAIN_COLOURS, (10.0, 20.0), cfg.n_train, k1,
+                          dyn=dyn)  # fmt: skip
+    val = make_episodes(jp.TRAIN_STREETS, jp.TRAIN_COLOURS, (10.0, 20.0), cfg.n_val, k2, dyn=dyn)
+    test = make_episodes(jp.HELDOUT_STREETS, HELDOUT_COLOURS, (15.0,), cfg.n_test, k3, dyn=dyn)
     sim = jp.SimConfig(duration=cfg.duration, fps=cfg.fps)
-    dyn = jp.CarFollowing(feedforward=True)
     return camera, ref, train, val, test, sim, dyn
 
 

@@ -43,7 +43,7 @@ def main() -> None:
     scene = jp.Scene(camera, jp.get_street("downtown"), jp.get_leader("red"))
     dyn = jp.CarFollowing(sbar=15.0)
     cfg = jp.SimConfig(duration=args.duration, fps=args.fps)
-    x0s = jnp.stack([dyn.state(s, 10.0, 10.0) for s in jnp.linspace(8.0, 25.0, args.batch)])
+    x0s = jp.InitialState(jnp.linspace(8.0, 25.0, args.batch), 10.0, 10.0).broadcast()
 
     def cost(gain):
         ctrl = jp.PixelController(gain, "generalized")

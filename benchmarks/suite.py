@@ -105,13 +105,17 @@ class Problem:
     synth: object
     loop: object = None
 
-    def x0s(self, n: int):
+    def inits(self, n: int):
         # spacings 6..16 m around s̄ = 10 m, relative speeds -2..2 m/s, positions 0..200 m
-        s = np.linspace(6.0, 16.0, n)
-        dv = np.linspace(-2.0, 2.0, n)[::-1]
-        rows = [np.asarray(self.dyn.state(a, self.dyn.vbar, self.dyn.vbar + b, p))
-                for a, b, p in zip(s, dv, np.linspace(0, 200, n), strict=True)]  # fmt: skip
-        return jnp.asarray(np.stack(rows), jnp.float32)
+        v = float(self.dyn.vbar)
+        f32 = lambda a: jnp.asarray(a, jnp.float32)  # noqa: E731
+        return jp.InitialState(f32(np.linspace(6.0, 16.0, n)), f32(np.full(n, v)),
+                               f32(v + np.linspace(-2.0, 2.0, n)[::-1]),
+                               f32(np.linspace(0, 200, n)))  # fmt: skip
+
+    def x0s(self, n: int):
+        """The same starts in this plant's error coordinates (x1, x2, x3, p), (n, 4)."""
+        return self.dyn.error_state(self.inits(n))
 
 
 def make_problem(cfg: BenchSettings) -> Problem:
@@ -205,7 +209,8 @@ def bench_frame(p: Problem, cfg: BenchSettings) -> tuple[list[dict], dict]:
         "control (error image, gain)": lambda: jax.block_until_ready(control(ybar, ys, y0)),
         "ODE step (Tsit5, one frame interval)": lambda: jax.block_until_ready(ode(x0s, us)),
     }
-    whole = lambda: jax.block_until_ready(loop(x0s))  # noqa: E731
+    inits = p.inits(b)
+    whole = lambda: jax.block_until_ready(loop(inits))  # noqa: E731
     whole()
     times = {k: 0.0 for k in parts}
     t_whole = []
@@ -260,7 +265,7 @@ def _ode_step(p: Problem):
     """The state one frame interval on, force ``u`` held (Tsit5, one step, as the loop)."""
     import diffrax
 
-    term = diffrax.ODETerm(lambda t, x, u: p.dyn.vector_field(x, u))
+    term = diffrax.ODETerm(lambda t, x, u: p.dyn.vector_field(t, x, u))
 
     def step(x, u, t0):
         sol = diffrax.diffeqsolve(term, diffrax.Tsit5(), t0, t0 + p.sim.dt, p.sim.dt, x, args=u,
@@ -301,9 +306,9 @@ def python_loop(p: Problem, stages: dict, x0, n_frames: int):
 
 def bench_python_loop(p: Problem, cfg: BenchSettings) -> list[dict]:
     b, n = cfg.batch, p.sim.n_frames
-    x0s = p.x0s(b)
+    x0s, inits = p.x0s(b), p.inits(b)
     loop = _loop_fn(p)
-    traj = loop(x0s)
+    traj = loop(inits)
     m = min(cfg.python_frames, n)
     # the same work: the Python loop's states match the vmapped loop's
     stages = python_stages(p)
@@ -316,7 +321,7 @@ def bench_python_loop(p: Problem, cfg: BenchSettings) -> list[dict]:
             python_loop(p, stages, np.asarray(x0s[i]), m)
 
     def vm():
-        jax.block_until_ready(loop(x0s))
+        jax.block_until_ready(loop(inits))
 
     t_py, t_vm = _alternate(py, vm, max(1, cfg.repeats // 2))
     per_py, per_vm = t_py / (k * m), t_vm / (b * n)
@@ -329,7 +334,7 @@ def bench_python_loop(p: Problem, cfg: BenchSettings) -> list[dict]:
 
 
 def bench_gradient(p: Problem, cfg: BenchSettings) -> list[dict]:
-    x0s = p.x0s(cfg.batch)
+    x0s = p.inits(cfg.batch)
 
     def cost(gain):
         ctrl = p.ctrl.replace(gain=gain)
@@ -358,11 +363,11 @@ def bench_sweep(p: Problem, cfg: BenchSettings) -> tuple[list[dict], list[dict]]
     rows = []
     chunk = min(64, min(cfg.sweep_sizes))  # every size runs the same calls: one compilation
     for n in cfg.sweep_sizes:
-        x0s = np.asarray(p.x0s(n))
+        x0s = p.inits(n)
         run = lambda x=x0s: jp.sweep(p.scene, p.dyn, p.ctrl, x, reference=p.ref,  # noqa: E731
                                      config=p.sim, chunk=chunk, progress=False)  # fmt: skip
         if not rows:
-            run(x0s[:chunk])  # compile
+            run(jax.tree_util.tree_map(lambda a: a[:chunk], x0s))  # compile
         t = median_seconds(run, 1 if n > 256 else max(1, cfg.repeats // 2))
         rows.append({"initial_conditions": n, "s": t, "s_per_run": t / n})
     base = rows[0]

@@ -10,7 +10,7 @@ from jaxpix.control import (
     PixelController,
     Scene,
 )
-from jaxpix.dynamics import CarFollowing
+from jaxpix.dynamics import CarFollowing, InitialState, LeaderProfile, Plant, plant
 from jaxpix.errors import JaxpixError
 from jaxpix.pretrained import (
     DEFAULT_CHECKPOINT,
@@ -53,6 +53,10 @@ __version__ = "0.1.0"
 __all__ = [
     "Camera",
     "CarFollowing",
+    "InitialState",
+    "LeaderProfile",
+    "Plant",
+    "plant",
     "LearnedReference",
     "LinearFeedback",
     "OracleReference",

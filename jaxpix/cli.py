@@ -192,6 +192,24 @@ def _add_loop(p: argparse.ArgumentParser, *, sbar, duration, fps, controller) ->
     p.add_argument("--gain-file", help="a tuned gain directory (jaxpix tune -o DIR: DIR/gain)")
     p.add_argument("--reference", default="oracle", help="oracle (default) or learned")
     p.add_argument("--checkpoint", help="synthesizer for --reference learned (default: shipped)")
+    _add_plant(p)
+
+
+def _add_plant(p: argparse.ArgumentParser) -> None:
+    from jaxpix.dynamics import Plant
+
+    p.add_argument(
+        "--plant",
+        choices=[k.value for k in Plant],
+        default="road",
+        help="road (13.3 m/s cruise, default) or seed (fitted to the seed paper's leader)",
+    )
+    p.add_argument(
+        "--leader-profile",
+        default="cruise",
+        help="the leader's pedals: cruise (default), seed[:STOP_S], brake:T:D (brake at T s "
+        "with D m/s^2), stopgo:T:D:H, or knots 't,throttle,brake;...'",
+    )
 
 
 def _cmd_tune(args) -> int:
@@ -212,7 +230,10 @@ def _cmd_tune(args) -> int:
         checkpoint=args.checkpoint,
         size=args.size,
         grid=args.grid_points,
+        plant=args.plant,
+        leader_profile=args.leader_profile,
     )
+    settings.dynamics()  # a bad plant or profile fails here, before the output directory
     report = run_tune(args.output, settings)
     print(markdown(report))
     print(f"{report['stopped']}; held-out cost {100 * report['improvement_over_grid']:.1f} % "
@@ -474,6 +495,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--n-test", type=int, default=16, help="held-out test episodes (16)")
     p.add_argument("--size", type=int, help="image size with --reference oracle (64)")
     p.add_argument("--grid-points", type=int, default=9, help="scalar grid-search points (9)")
+    _add_plant(p)
     p.add_argument("--checkpoint", help="synthesizer directory (default: the shipped one)")
     p.add_argument("-o", "--output", default="tune-out", help="output directory")
     p.set_defaults(run=_cmd_tune)

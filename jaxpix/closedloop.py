@@ -29,8 +29,8 @@ from flax import struct
 from jaxtyping import Array, Bool, Float
 
 from jaxpix.control import OracleReference, PixelController, Scene
-from jaxpix.dynamics import CarFollowing, check_state
-from jaxpix.errors import JaxpixError, concrete
+from jaxpix.dynamics import CarFollowing, InitialState, check_initial
+from jaxpix.errors import JaxpixError
 
 MODES = ("sampled", "continuous")
 BACKGROUNDS = ("moving", "frozen")
@@ -128,7 +128,7 @@ def _interpolate_hit(dynamics, s_min, t_a, x_a, t_b, x_b):
 
 def _simulate_sampled(scene, dynamics, controller, reference, x0, config):
     dt, n = config.dt, config.n_frames
-    term = diffrax.ODETerm(lambda t, x, u: dynamics.vector_field(x, u))
+    term = diffrax.ODETerm(lambda t, x, u: dynamics.vector_field(t, x, u))
     solver = diffrax.Tsit5()
     event = _collision_event(dynamics, config.s_min)
     p0 = x0[3]
@@ -186,7 +186,7 @@ def _simulate_continuous(scene, dynamics, controller, reference, x0, config):
 
     def vf(t, x, args):
         u = _output(scene, dynamics, controller, reference, x, p0, config)
-        return dynamics.vector_field(x, u)
+        return dynamics.vector_field(t, x, u)
 
     ts = jnp.arange(n + 1, dtype=x0.dtype) * dt
     saveat = diffrax.SaveAt(subs=[diffrax.SubSaveAt(ts=ts), diffrax.SubSaveAt(t1=True)])
@@ -220,29 +220,31 @@ def simulate(
     scene: Scene,
     dynamics: CarFollowing,
     controller: PixelController,
-    x0: Float[Array, "4"],
+    init: InitialState,
     *,
     reference=None,
     config: SimConfig | None = None,
 ) -> Trajectory:
-    """Run the closed loop from the error state ``x0 = (x1, x2, x3, p)`` (build it with
-    ``dynamics.state(spacing, leader_speed, follower_speed, position)``).
+    """Run the closed loop from the physical initial conditions ``init`` (spacing, speeds and
+    position; converted to this run's error coordinates with ``dynamics``, so the same
+    ``InitialState`` means the same start under any ``sbar``).
 
     ``reference`` maps ``(scene, y, sbar, position)`` to ``(ybar, y0)``; the default is
-    ``OracleReference()`` (Problem 1). Concrete inputs are checked here, then the run is one
-    jitted program (``config`` static). Under an outer ``jit``/``vmap``/``grad`` the checks
-    are skipped and the run inlines; it vmaps over ``x0``, scene and dynamics leaves and the
-    controller's gain, and is differentiable.
+    ``OracleReference()`` (Problem 1). The leader follows ``dynamics.profile``. Concrete inputs
+    are checked here, then the run is one jitted program (``config`` static). Under an outer
+    ``jit``/``vmap``/``grad`` the checks are skipped and the run inlines; it vmaps over
+    ``init``, scene and dynamics leaves (the leader profile included) and the controller's
+    gain, and is differentiable.
     """
     reference = OracleReference() if reference is None else reference
     config = SimConfig() if config is None else config
-    check_inputs(scene, dynamics, controller, x0, config, reference)
-    return _run(scene, dynamics, controller, x0, reference, config)
+    check_inputs(scene, dynamics, controller, init, config, reference)
+    return _run(scene, dynamics, controller, init, reference, config)
 
 
 @functools.partial(jax.jit, static_argnames="config")
-def _run(scene, dynamics, controller, x0, reference, config):
-    x0 = jnp.asarray(x0, jnp.result_type(x0, jnp.float32))
+def _run(scene, dynamics, controller, init, reference, config):
+    x0 = dynamics.error_state(init)
     if config.mode == "sampled":
         xs, us, collided, t_hit = _simulate_sampled(
             scene, dynamics, controller, reference, x0, config
@@ -264,7 +266,7 @@ def _run(scene, dynamics, controller, x0, reference, config):
     )
 
 
-def check_inputs(scene, dynamics, controller, x0, config, reference=None):
+def check_inputs(scene, dynamics, controller, init, config, reference=None):
     if not isinstance(config, SimConfig):
         raise JaxpixError(f"config must be a SimConfig, got {type(config).__name__}")
     if _has_memory(controller) and config.mode != "sampled":
@@ -275,10 +277,4 @@ def check_inputs(scene, dynamics, controller, x0, config, reference=None):
     controller.check(scene.camera)
     if hasattr(reference, "check"):
         reference.check(scene.camera)
-    check_state(x0)
-    x = concrete(x0)
-    s = concrete(dynamics.sbar)
-    if x is not None and s is not None and (s - x[..., 1] <= config.s_min).any():
-        raise JaxpixError(
-            f"initial spacing must exceed s_min = {config.s_min:g} m; start the cars further apart"
-        )
+    check_initial(init).check(config.s_min)

@@ -20,6 +20,7 @@ from jaxtyping import Array, Bool, Float
 from tqdm.auto import tqdm
 
 from jaxpix.closedloop import SimConfig, Trajectory, check_inputs, simulate
+from jaxpix.dynamics import InitialState, check_initial
 from jaxpix.errors import JaxpixError
 
 
@@ -34,6 +35,7 @@ class Summary:
     settling_time_s: Float[Array, ""]
     ultimate_bound_m: Float[Array, ""]  # sup |x2| over the tail
     ultimate_bound_state: Float[Array, ""]  # sup ||(x2, x3)|| over the tail
+    min_spacing_m: Float[Array, ""]  # the closest the follower came, over the whole run
     collided: Bool[Array, ""]
     t_collision: Float[Array, ""]
 
@@ -57,6 +59,7 @@ def summarize(traj: Trajectory, sbar, *, tail: float = 0.25, band: float = 0.5) 
         settling_time_s=settle,
         ultimate_bound_m=jnp.max(jnp.abs(x2[k0:])),
         ultimate_bound_state=jnp.max(jnp.sqrt(x2[k0:] ** 2 + x3[k0:] ** 2)),
+        min_spacing_m=jnp.min(s),
         collided=traj.collided,
         t_collision=traj.t_collision,
     )
@@ -71,41 +74,57 @@ def summary_dict(summary: Summary) -> dict:
     return out
 
 
-def initial_grid(dynamics, x2_range, x3_range, grid=(21, 21), x1=0.0, position=0.0):
-    """(N, 4) initial error states on an x2 x x3 grid (x2 varies fastest along rows)."""
+def initial_grid(dynamics, x2_range, x3_range, grid=(21, 21), x1=0.0, position=0.0) -> InitialState:
+    """Physical initial conditions (a batch of ``N = n2 * n3``) on a grid of ``dynamics``'s
+    error coordinates: x2 = s̄ - s (m) over ``x2_range``, x3 = v̄ - v2 (m/s) over
+    ``x3_range``, the leader at v̄ - ``x1``; x2 varies slowest. The result is physical, so a
+    sweep under other dynamics starts from the same spacings and speeds, not shifted ones."""
     n2, n3 = grid
     if n2 < 1 or n3 < 1:
         raise JaxpixError(f"grid must be at least 1x1, got {n2}x{n3}")
-    x2 = np.linspace(*x2_range, n2)
-    x3 = np.linspace(*x3_range, n3)
-    g2, g3 = np.meshgrid(x2, x3, indexing="ij")
-    x0 = np.stack(
-        [np.full(g2.size, x1), g2.ravel(), g3.ravel(), np.full(g2.size, position)], axis=-1
-    )
-    sbar = float(dynamics.sbar)
-    if (sbar - x0[:, 1] <= 0).any():
+    for name, r in (("x2", x2_range), ("x3", x3_range)):
+        if len(r) != 2 or not all(math.isfinite(v) for v in r):
+            raise JaxpixError(f"{name} range must be two finite numbers, got {tuple(r)}")
+    g2, g3 = np.meshgrid(np.linspace(*x2_range, n2), np.linspace(*x3_range, n3), indexing="ij")
+    sbar, vbar = float(dynamics.sbar), float(dynamics.vbar)
+    spacing = sbar - g2.ravel()
+    if (spacing <= 0).any():
         raise JaxpixError(
-            f"x2 range {x2_range} reaches spacings <= 0 at sbar = {sbar:g} m; keep x2 < sbar"
+            f"x2 range {tuple(x2_range)} reaches spacings <= 0 at sbar = {sbar:g} m; keep x2 < sbar"
         )
-    return x0.astype(np.float32)
+    f32 = lambda a: jnp.asarray(np.broadcast_to(a, spacing.shape), jnp.float32)  # noqa: E731
+    return InitialState(f32(spacing), f32(vbar - x1), f32(vbar - g3.ravel()), f32(position))
+
+
+def _as_rows(inits: InitialState) -> np.ndarray:
+    """(N, 4) physical rows (spacing, leader speed, follower speed, position)."""
+    b = check_initial(inits).broadcast()
+    rows = np.stack([np.asarray(v, np.float32) for v in b._values()], axis=-1)
+    if rows.ndim != 2:
+        raise JaxpixError(
+            "a sweep needs a batch of initial states (leaves of shape (N,)), got leaves of shape "
+            f"{rows.shape[:-1]}; build it with initial_grid or InitialState(spacing=array, ...)"
+        )
+    return rows
 
 
 @functools.partial(jax.jit, static_argnames=("config", "tail", "band"))
-def _sweep_batch(scene, dynamics, controller, reference, x0s, *, config, tail, band):
+def _sweep_batch(scene, dynamics, controller, reference, rows, *, config, tail, band):
     # module level, so every sweep call with the same shapes and settings shares one
     # compilation (the batch arrives sharded over the devices; jit follows its sharding)
-    def one(x0):
-        traj = simulate(scene, dynamics, controller, x0, reference=reference, config=config)
+    def one(row):
+        init = InitialState(*row)
+        traj = simulate(scene, dynamics, controller, init, reference=reference, config=config)
         return summarize(traj, dynamics.sbar, tail=tail, band=band)
 
-    return jax.vmap(one)(x0s)
+    return jax.vmap(one)(rows)
 
 
 def sweep(
     scene,
     dynamics,
     controller,
-    x0s,
+    inits: InitialState,
     *,
     reference=None,
     config: SimConfig | None = None,
@@ -114,30 +133,29 @@ def sweep(
     band: float = 0.5,
     progress: bool = True,
 ) -> Summary:
-    """Summaries of closed-loop runs from each row of ``x0s`` (N, 4), batched with vmap and
-    sharded over all devices along the batch. ``chunk`` runs per device per call (the progress
-    bar advances per call); N need not divide by the device count (the last call is padded)."""
+    """Summaries of closed-loop runs from each of the ``N`` physical initial states ``inits``
+    (``initial_grid``), batched with vmap and sharded over all devices along the batch.
+    ``chunk`` runs per device per call (the progress bar advances per call); N need not divide
+    by the device count (the last call is padded)."""
     config = SimConfig() if config is None else config
-    x0s = np.asarray(x0s, np.float32)
-    if x0s.ndim != 2 or x0s.shape[1] != 4:
-        raise JaxpixError(f"x0s must have shape (N, 4), got {x0s.shape}")
+    if not (isinstance(chunk, int) and chunk >= 1):
+        raise JaxpixError(f"chunk must be an integer >= 1 runs per device, got {chunk!r}")
+    rows = _as_rows(inits)
     devices = jax.devices()
     mesh = Mesh(np.asarray(devices), ("ic",))
     sharding = NamedSharding(mesh, PartitionSpec("ic"))
-    per_call = chunk * len(devices)
+    # a small batch is not padded up to a whole chunk
+    per_call = min(chunk, -(-len(rows) // len(devices))) * len(devices)
 
     run = functools.partial(_sweep_batch, scene, dynamics, controller, reference, config=config,
                             tail=tail, band=band)  # fmt: skip
-    # validate once on concrete values, before tracing (tracers skip the checks)
-    check_inputs(scene, dynamics, controller, x0s[0], config, reference)
-    s = np.asarray(dynamics.sbar)
-    if (s - x0s[:, 1] <= config.s_min).any():
-        raise JaxpixError(f"every initial spacing must exceed s_min = {config.s_min:g} m")
-    n = x0s.shape[0]
+    # validate on concrete values, before tracing (tracers skip the checks)
+    check_inputs(scene, dynamics, controller, InitialState(*rows.T), config, reference)
+    n = rows.shape[0]
     pieces = []
     bar = tqdm(total=n, desc="sweep", unit="run", disable=not progress)
     for start in range(0, n, per_call):
-        part = x0s[start : start + per_call]
+        part = rows[start : start + per_call]
         pad = per_call - part.shape[0]
         if pad:
             part = np.concatenate([part, np.repeat(part[-1:], pad, axis=0)])

@@ -31,7 +31,7 @@ from tqdm.auto import tqdm
 from jaxpix.camera import Camera
 from jaxpix.closedloop import SimConfig, check_inputs, simulate
 from jaxpix.control import PAPER_GAIN, Scene
-from jaxpix.dynamics import CarFollowing
+from jaxpix.dynamics import CarFollowing, InitialState
 from jaxpix.errors import JaxpixError
 from jaxpix.scene import get_leader, get_street, stack
 from jaxpix.stability import summarize
@@ -58,17 +58,20 @@ class Episodes:
     street: object
     leader: object
     sbar: jnp.ndarray
-    x0: jnp.ndarray
+    init: InitialState  # physical, leaves (N,)
 
     def __len__(self):
         return int(self.sbar.shape[0])
 
 
 def make_episodes(streets, colours, sbars, n: int, key, *, x2_range=(-6.0, 4.0),
-                  x3_range=(-3.0, 3.0)) -> Episodes:  # fmt: skip
+                  x3_range=(-3.0, 3.0), dyn: CarFollowing | None = None) -> Episodes:  # fmt: skip
     """``n`` problems: street, colour and s̄ drawn uniformly from the given names and values,
     initial x2 (m) and x3 (m/s) uniform in their ranges, x1 = 0, at a random camera position
-    in [0, 300) m (explicit PRNG ``key``)."""
+    in [0, 300) m (explicit PRNG ``key``). The errors are taken against each episode's s̄ and
+    the v̄ of ``dyn`` (default ``CarFollowing()``, the plant the episodes will run on) and
+    stored as physical initial states."""
+    dyn = CarFollowing() if dyn is None else dyn
     if n < 1:
         raise JaxpixError(f"need at least one episode, got {n}")
     k1, k2, k3, k4, k5, k6 = jax.random.split(key, 6)
@@ -81,21 +84,22 @@ def make_episodes(streets, colours, sbars, n: int, key, *, x2_range=(-6.0, 4.0),
     pos = np.asarray(jax.random.uniform(k6, (n,), maxval=300.0))
     if np.any(sb - x2 <= 1.5):
         raise JaxpixError("an initial spacing s̄ - x2 is within 1.5 m; shrink x2_range")
-    x0 = np.stack([np.zeros(n), x2, x3, pos], axis=-1).astype(np.float32)
+    vbar = float(dyn.vbar)
+    f32 = lambda a: jnp.asarray(np.broadcast_to(a, (n,)), jnp.float32)  # noqa: E731
     return Episodes(
         street=stack([get_street(streets[i]) for i in si]),
         leader=stack([get_leader(colours[i]) for i in ci]),
         sbar=jnp.asarray(sb),
-        x0=jnp.asarray(x0),
+        init=InitialState(f32(sb - x2), f32(vbar), f32(vbar - x3), f32(pos)),
     )
 
 
 def _terms(gain, camera, episodes, reference, sim: SimConfig, cost: CostConfig, dyn):
     ctrl = gain.controller(camera, cost.kind)
 
-    def one(street, leader, sbar, x0):
+    def one(street, leader, sbar, init):
         d = dyn.replace(sbar=sbar)
-        traj = simulate(Scene(camera, street, leader), d, ctrl, x0, reference=reference,
+        traj = simulate(Scene(camera, street, leader), d, ctrl, init, reference=reference,
                         config=sim)  # fmt: skip
         x2, x3 = traj.x[:, 1], traj.x[:, 2]
         return jnp.stack([
@@ -105,7 +109,7 @@ def _terms(gain, camera, episodes, reference, sim: SimConfig, cost: CostConfig, 
             cost.collision_weight * jnp.mean(jax.nn.relu(cost.s_safe - traj.spacing) ** 2),
         ]), traj  # fmt: skip
 
-    terms, trajs = jax.vmap(one)(episodes.street, episodes.leader, episodes.sbar, episodes.x0)
+    terms, trajs = jax.vmap(one)(episodes.street, episodes.leader, episodes.sbar, episodes.init)
     return jnp.mean(terms, axis=0), trajs
 
 
@@ -190,7 +194,7 @@ def tune(
     if not (math.isfinite(lr) and lr > 0):
         raise JaxpixError(f"the learning rate must be a positive number, got {lr}")
     check_inputs(Scene(camera, get_street("downtown"), get_leader("red")), dyn,
-                 gain.controller(camera, cost.kind), train.x0[0], sim, reference)  # fmt: skip
+                 gain.controller(camera, cost.kind), train.init, sim, reference)  # fmt: skip
     scale = scales(gain)
     theta = jax.tree_util.tree_map(lambda g, s: jnp.asarray(g, jnp.float32) / s, gain, scale)
     unscale = lambda th: jax.tree_util.tree_map(lambda t, s: t * s, th, scale)  # noqa: E731

@@ -178,6 +178,10 @@ def test_sweep_writes_json_and_heatmap(tmp_path):
             "12",
             "--chunk",
             "4",
+            "--plant",
+            "seed",
+            "--leader-profile",
+            "brake:0.5:3",
             "-o",
             str(tmp_path),
         ]
@@ -185,6 +189,13 @@ def test_sweep_writes_json_and_heatmap(tmp_path):
     assert rc == 0
     data = json.loads((tmp_path / "sweep.json").read_text())
     assert data["aggregate"]["runs"] == 6 and len(data["runs"]["ultimate_bound_m"]) == 6
+    assert data["settings"]["leader_profile"] == "brake:0.5:3"
+    assert data["settings"]["plant"] == "seed"
+    # physical starts: s̄ - x2 for x2 in -2..2 at s̄ = 12 m, follower at the seed's v̄ - x3
+    assert sorted(set(data["initial_states"]["spacing"])) == pytest.approx([10.0, 12.0, 14.0])
+    assert min(data["initial_states"]["follower_speed"]) == pytest.approx(1.157 - 1.0, abs=1e-3)
+    mins = data["runs"]["min_spacing_m"]
+    assert data["aggregate"]["min_spacing_m"] == pytest.approx(min(mins))
     assert Image.open(tmp_path / "sweep.png").width > 100
 
 
@@ -197,13 +208,26 @@ def test_sweep_writes_json_and_heatmap(tmp_path):
         (["simulate", "--fps", "0"], "frame rate"),
         (["simulate", "--s0", "0.5"], "s_min"),
         (["sweep", "--x2-range", "-5", "30", "--sbar", "20"], "x2 range"),
+        (["simulate", "--leader-profile=-1,0.2,0;3,0,2"], "leader profile times"),
+        (["sweep", "--leader-profile", "0,0.2,0;0,0,4"], "strictly increasing"),
+        (["simulate", "--leader-profile", "0,nan,0"], "throttle"),
+        (["sweep", "--leader-profile", "brake:x:2"], "cannot read leader profile"),
     ],
 )
 def test_loop_bad_input_exits_2(tmp_path, capsys, args, words):
-    common = ["--width", "8", "--height", "8", "--duration", "1", "--fps", "5", "-o", str(tmp_path)]
+    out = tmp_path / "out"
+    common = ["--width", "8", "--height", "8", "--duration", "1", "--fps", "5", "-o", str(out)]
     assert main([args[0], *common, *args[1:]]) == 2  # the later option wins
     err = capsys.readouterr().err.strip()
     assert words in err and "\n" not in err
+    assert not out.exists()  # nothing left behind
+
+
+def test_tune_bad_leader_profile_exits_2(tmp_path, capsys):
+    out = tmp_path / "tune"
+    assert main(["tune", "--leader-profile", "0,0,inf", "-o", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "leader profile brake" in err and "\n" not in err and not out.exists()
 
 
 def test_train_bad_config_exits_2(tmp_path, capsys):

@@ -20,6 +20,7 @@ from jaxpix.stability import initial_grid, summarize, sweep
 CAM = jp.Camera(width=24, height=18)
 SCENE = Scene(CAM, jp.get_street("downtown"), jp.get_leader("red"))
 sim = simulate  # checks its inputs, then runs one jitted program
+INIT = jp.InitialState(10.0)
 
 
 def _linear_reference(dyn, k, x0, ts, sampled):
@@ -44,9 +45,9 @@ def test_linear_feedback_matches_scipy(mode):
     with jax.enable_x64(True):
         dyn = CarFollowing(feedforward=True, force_max=1e9)  # linear: no saturation
         k = jnp.array([0.0, -300.0, 900.0], jnp.float64)
-        x0 = jnp.array([2.0, -4.0, 1.5, 0.0], jnp.float64)
+        x0 = jnp.array([2.0, -4.0, 1.5, 0.0], jnp.float64)  # error coordinates of dyn
         cfg = SimConfig(duration=6.0, fps=10.0, mode=mode, substeps=4)
-        traj = sim(SCENE, dyn, LinearFeedback(k), x0, config=cfg)
+        traj = sim(SCENE, dyn, LinearFeedback(k), dyn.initial(x0), config=cfg)
         want = _linear_reference(dyn, k, np.asarray(x0[:3]), np.asarray(traj.t), mode == "sampled")
         np.testing.assert_allclose(np.asarray(traj.x[:, :3]), want, atol=1e-6, rtol=0)
         assert not bool(traj.collided)
@@ -54,7 +55,7 @@ def test_linear_feedback_matches_scipy(mode):
 
 def test_generalized_loop_regulates_spacing_for_any_colour():
     dyn = CarFollowing(sbar=14.0, feedforward=True)
-    x0 = dyn.state(10.0, dyn.vbar, dyn.vbar)  # both cruising, 4 m too close
+    x0 = jp.InitialState(10.0, dyn.vbar, dyn.vbar)  # both cruising, 4 m too close
     ctrl = PixelController(PAPER_GAIN, "generalized")
     for colour in ("red", "white", "black"):
         scene = Scene(CAM, SCENE.street, jp.get_leader(colour))
@@ -69,7 +70,7 @@ def test_plain_error_sign_depends_on_colour_generalized_does_not():
     """The paper's 3x3 example, on rendered images: with the car too close (x2 > 0) the plain
     error's sum has opposite signs for a dark and a bright car; the generalized one does not."""
     dyn = CarFollowing(sbar=14.0)
-    x = dyn.state(10.0)
+    x = dyn.error_state(jp.InitialState(10.0))
     signs = {}
     for kind in ("plain", "generalized"):
         ctrl = PixelController(1.0, kind)
@@ -85,7 +86,7 @@ def test_pure_pixel_control_leaves_offset_that_feedforward_removes():
     ends = {}
     for ff in (False, True):
         dyn = CarFollowing(sbar=12.0, feedforward=ff)
-        x0 = dyn.state(12.0, dyn.vbar, dyn.vbar)
+        x0 = jp.InitialState(12.0, dyn.vbar, dyn.vbar)
         traj = sim(
             SCENE, dyn, PixelController(PAPER_GAIN, "generalized"), x0, config=SimConfig(20.0, 10.0)
         )
@@ -97,7 +98,7 @@ def test_pure_pixel_control_leaves_offset_that_feedforward_removes():
 @pytest.mark.parametrize("mode", ["sampled", "continuous"])
 def test_collision_ends_the_run(mode):
     dyn = CarFollowing(sbar=10.0)
-    x0 = dyn.state(6.0, 0.0, 15.0)  # closing at 15 m/s, no control
+    x0 = jp.InitialState(6.0, 0.0, 15.0)  # closing at 15 m/s, no control
     cfg = SimConfig(duration=3.0, fps=10.0, mode=mode)
     traj = sim(SCENE, dyn, PixelController(0.0), x0, config=cfg)
     assert bool(traj.collided)
@@ -111,44 +112,35 @@ def test_collision_ends_the_run(mode):
 
 def test_vmap_over_initial_states_equals_loop():
     dyn = CarFollowing(sbar=12.0)
-    x0s = jnp.stack([dyn.state(s, 10.0, 11.0) for s in (9.0, 12.0, 16.0)])
+    x0s = jp.InitialState(jnp.array([9.0, 12.0, 16.0]), 10.0, 11.0).broadcast()
     cfg = SimConfig(duration=3.0, fps=10.0)
     ctrl = PixelController(PAPER_GAIN, "generalized")
     batch = jax.jit(jax.vmap(lambda x: simulate(SCENE, dyn, ctrl, x, config=cfg)))(x0s)
     for i in range(3):
-        one = sim(SCENE, dyn, ctrl, x0s[i], config=cfg)
+        one = sim(SCENE, dyn, ctrl, jax.tree_util.tree_map(lambda a, i=i: a[i], x0s), config=cfg)
         np.testing.assert_allclose(batch.x[i], one.x, atol=1e-4)
 
 
 def _cost(gain, kind="plain"):
     dyn = CarFollowing(sbar=12.0, feedforward=True)
-    x0 = dyn.state(9.0, dyn.vbar, dyn.vbar)
+    x0 = jp.InitialState(9.0, dyn.vbar, dyn.vbar)
     traj = simulate(SCENE, dyn, PixelController(gain, kind), x0, config=SimConfig(3.0, 10.0))
     return jnp.mean(traj.x[:, 1] ** 2 + traj.x[:, 2] ** 2)
 
 
-def test_gradient_wrt_scalar_gain_matches_finite_differences():
-    with jax.enable_x64(True):
-        k = jnp.float64(PAPER_GAIN)
-        g = float(jax.jit(jax.grad(_cost))(k))
-        cost = jax.jit(_cost)
-        h = 1.0
-        fd = float((cost(k + h) - cost(k - h)) / (2 * h))
-        assert np.isfinite(g) and abs(fd) > 0
-        assert abs(g - fd) <= 0.05 * abs(fd)
-
-
-def test_gradient_wrt_pixel_gain_map_matches_finite_differences():
+def test_gradient_wrt_scalar_gain_and_pixel_map_match_finite_differences():
+    """One compilation for both: a scalar gain K is the map K * 1, so dJ/dK = sum(dJ/dK_map)."""
     with jax.enable_x64(True):
         k = jnp.full(CAM.shape, PAPER_GAIN, jnp.float64)
-        direction = jax.random.uniform(jax.random.key(0), CAM.shape, jnp.float64)
         g = jax.jit(jax.grad(_cost))(k)
         assert g.shape == CAM.shape and bool(jnp.all(jnp.isfinite(g)))
         cost = jax.jit(_cost)
-        h = 2.0
-        fd = float((cost(k + h * direction) - cost(k - h * direction)) / (2 * h))
-        dd = float(jnp.sum(g * direction))
-        assert abs(dd - fd) <= 0.05 * abs(fd), (dd, fd)
+        ones = jnp.ones(CAM.shape, jnp.float64)
+        direction = jax.random.uniform(jax.random.key(0), CAM.shape, jnp.float64)
+        for d, h in ((ones, 1.0), (direction, 2.0)):  # the scalar gain, then a random map
+            fd = float((cost(k + h * d) - cost(k - h * d)) / (2 * h))
+            dd = float(jnp.sum(g * d))
+            assert abs(fd) > 0 and abs(dd - fd) <= 0.05 * abs(fd), (dd, fd)
 
 
 def test_sweep_summaries():
@@ -167,7 +159,11 @@ def test_sweep_summaries():
     assert out.ultimate_bound_m.shape == (6,)
     one = summarize(
         sim(
-            SCENE, dyn, PixelController(PAPER_GAIN, "generalized"), jnp.asarray(x0s[4]), config=cfg
+            SCENE,
+            dyn,
+            PixelController(PAPER_GAIN, "generalized"),
+            jax.tree_util.tree_map(lambda a: a[4], x0s),
+            config=cfg,
         ),
         12.0,
     )
@@ -181,21 +177,23 @@ def test_sweep_summaries():
         (lambda: CarFollowing(alpha1=0.0).check(), "alpha1"),
         (lambda: CarFollowing(sbar=0.0).check(), "sbar"),
         (
-            lambda: sim(SCENE, CarFollowing(), PixelController(), jnp.array([0, 0, jnp.nan, 0.0])),
+            lambda: sim(SCENE, CarFollowing(), PixelController(), jp.InitialState(10, 0, jnp.nan)),
             "finite",
         ),
         (
-            lambda: sim(SCENE, CarFollowing(), PixelController(jnp.ones((3, 3, 3))), jnp.zeros(4)),
+            lambda: sim(SCENE, CarFollowing(), PixelController(jnp.ones((3, 3, 3))), INIT),
             "gain",
         ),
         (
-            lambda: sim(SCENE, CarFollowing(), PixelController(kind="fuzzy"), jnp.zeros(4)),
+            lambda: sim(SCENE, CarFollowing(), PixelController(kind="fuzzy"), INIT),
             "controller",
         ),
         (lambda: SimConfig(mode="euler"), "mode"),
         (lambda: SimConfig(fps=0.0), "frame rate"),
         (lambda: SimConfig(background="wavy"), "background"),
-        (lambda: sim(SCENE, CarFollowing(), PixelController(), jnp.zeros(3)), "last axis of 4"),
+        (lambda: sim(SCENE, CarFollowing(), PixelController(), jnp.zeros(4)), "InitialState"),
+        (lambda: sim(SCENE, CarFollowing(), PixelController(), jp.InitialState(0.5)), "s_min"),
+        (lambda: CarFollowing().state(10.0), "InitialState"),
     ],
 )
 def test_bad_input(make, match):
@@ -219,7 +217,7 @@ cfg = SimConfig(duration=2.0, fps=10.0)
 x0s = initial_grid(dyn, (-3.0, 3.0), (-1.0, 1.0), (5, 1))  # 5 runs: not a multiple of 4
 sharded = sweep(scene, dyn, ctrl, x0s, config=cfg, chunk=1, progress=False)
 single = jax.jit(jax.vmap(lambda x: summarize(simulate(scene, dyn, ctrl, x, config=cfg), 12.0)),
-                 device=jax.devices()[0])(jnp.asarray(x0s))
+                 device=jax.devices()[0])(x0s)
 for name in ("ultimate_bound_m", "steady_state_error_m", "overshoot_m"):
     np.testing.assert_allclose(getattr(sharded, name), np.asarray(getattr(single, name)), atol=1e-5)
 print("sharded ok", sharded.ultimate_bound_m.shape)
@@ -252,7 +250,7 @@ def test_equilibrium_spacing():
 
 def test_vmap_over_streets_and_leaders():
     dyn = CarFollowing(sbar=12.0, feedforward=True)
-    x0 = dyn.state(10.0, dyn.vbar, dyn.vbar)
+    x0 = jp.InitialState(10.0, dyn.vbar, dyn.vbar)
     cfg = SimConfig(duration=2.0, fps=10.0)
     ctrl = PixelController(PAPER_GAIN, "generalized")
     names, colours = ("downtown", "dusk"), ("red", "blue")
@@ -268,7 +266,7 @@ def test_vmap_over_streets_and_leaders():
 
 def test_frozen_background_keeps_the_camera_still():
     dyn = CarFollowing(sbar=12.0, feedforward=True)
-    x0 = dyn.state(9.0, dyn.vbar, dyn.vbar)
+    x0 = jp.InitialState(9.0, dyn.vbar, dyn.vbar)
     ctrl = PixelController(PAPER_GAIN, "generalized")
     runs = {
         bg: sim(SCENE, dyn, ctrl, x0, config=SimConfig(4.0, 10.0, background=bg))

@@ -92,7 +92,7 @@ def test_identity_synthesizer_gives_zero_plain_control():
     uncontrolled car-following dynamics (LinearFeedback with zero gain)."""
     scene = jp.Scene(CAM, jp.get_street("downtown"), jp.get_leader("red"))
     dyn = jp.CarFollowing(sbar=10.0, feedforward=True)
-    x0 = dyn.state(14.0, 2.0, 0.0)
+    x0 = jp.InitialState(14.0, 2.0, 0.0)
     cfg = jp.SimConfig(duration=1.0, fps=10.0)
     ref = jp.LearnedReference(_synth(), background="render")
     traj = jp.simulate(scene, dyn, jp.PixelController(jp.PAPER_GAIN), x0, reference=ref, config=cfg)
@@ -112,9 +112,9 @@ def test_learned_loop_vmaps_and_differentiates():
         c = jp.PixelController(gain, "generalized")
         return jp.simulate(scene, dyn, c, x0, reference=ref, config=cfg).spacing[-1]
 
-    x0s = jnp.stack([dyn.state(s, 0.0, 0.0) for s in (8.0, 12.0)])
+    x0s = [jp.InitialState(s) for s in (8.0, 12.0)]
     one = jax.jit(final_spacing)
-    batch = jax.jit(jax.vmap(final_spacing, in_axes=(None, 0)))(ctrl.gain, x0s)
+    batch = jax.jit(jax.vmap(final_spacing, in_axes=(None, 0)))(ctrl.gain, jp.stack(x0s))
     np.testing.assert_allclose(batch, [one(ctrl.gain, x) for x in x0s], rtol=1e-5)
     # a small gain keeps the force inside its limits (a clipped force has zero gradient)
     g = jax.jit(jax.grad(final_spacing))(jnp.float32(5.0), x0s[1])

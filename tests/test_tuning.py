@@ -64,7 +64,7 @@ def test_pd_controller_equals_a_plain_loop():
     """kd = 0 gives the proportional loop; kd != 0 adds exactly the frame difference term."""
     scene = jp.Scene(CAM, jp.get_street("downtown"), jp.get_leader("red"))
     dyn = jp.CarFollowing(sbar=10.0, feedforward=True)
-    x0 = dyn.state(12.0, dyn.vbar, dyn.vbar - 1.0)
+    x0 = jp.InitialState(12.0, dyn.vbar, dyn.vbar - 1.0)
     p_only = jp.simulate(scene, dyn, jp.PixelController(300.0, "generalized"), x0, config=SIM)
     pd0 = jp.simulate(scene, dyn, PDGain(300.0, 0.0).controller(CAM), x0, config=SIM)
     np.testing.assert_allclose(pd0.x, p_only.x, atol=1e-5)
