@@ -6,58 +6,87 @@ the pixel loop (oracle and learned reference) runs from a grid of initial condit
 The road plant, no feedforward (the pixel error alone drives the throttle, as in the seed's
 runs), generalized error, the paper's gain, s̄ = 20 m; the proportional controller (``P``) and
 the same with a derivative term on the frame-to-frame change of the error image (``PD``,
-``kd = 3 s x K``), whose pixel derivative carries the closing speed. Both cars start at cruise speed
-(follower speed offset over the grid's x3), the leader brakes at ``--at`` seconds. Per
-deceleration and reference: collision rate, the smallest and the median of each run's minimum
-spacing, as ``braking.json`` and ``braking.png``.
+``kd = 3 s x K``), whose pixel derivative carries the closing speed. Both cars start at cruise
+speed (follower speed offset over the grid's x3), the leader brakes at ``--at`` seconds. Per
+deceleration, reference and controller: collision rate, the smallest and the median of each
+run's minimum spacing, as ``braking.json`` and ``braking.png``.
 
 The controller has no feedforward of the leader's braking: it reacts only to what the camera
-shows, the gap closing. Even an ideal follower that braked at full force the instant the
-leader did needs a gap of ``v^2/2 (1/a_f - 1/D)`` when the leader's deceleration ``D`` beats
-its own best ``a_f`` (``force_max / m2`` plus drag); the figure draws that kinematic floor, so
-a collision above it is the sensing loop's fault and one below it the plant's.
+shows. Each collision is classed by the state at the moment the leader starts braking: an
+ideal follower that braked with all its force (and drag) at that instant, from its speed then,
+needs a gap of ``kinematic_floor`` (plus s_min) to stop short of the leader; a collision from a
+smaller gap is the plant's (no controller with this engine avoids it), from a larger one the
+sensing loop's; a collision before the brake is the start's.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import functools
 import json
+import math
 import time
 from pathlib import Path
 
 import matplotlib
 
 matplotlib.use("Agg")
+import jax  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from tqdm.auto import tqdm  # noqa: E402
 
 import jaxpix as jp  # noqa: E402
 from analysis.runs import json_ready  # noqa: E402
+from jaxpix.closedloop import check_inputs  # noqa: E402
 from jaxpix.images import atomic_write  # noqa: E402
 
 
-def kinematic_floor(dyn: jp.CarFollowing, v: float, decel: float) -> float:
-    """The smallest gap (m) at which a follower at ``v`` m/s, braking with all its force
-    (and drag) from the moment the leader starts braking at ``decel`` m/s^2, still stops short
-    of it (stopping distances integrated numerically; 0 when the follower brakes harder)."""
-    dt = 1e-3
+def stopping_distance(v: float, decel: float, drag: float) -> float:
+    """Distance (m) to stop from ``v`` m/s under ``dv/dt = -(decel + drag v)`` (m/s^2, 1/s):
+    ``v/k - (a/k^2) ln(1 + k v / a)``, or ``v^2 / 2a`` without drag; inf if it never stops."""
+    if v <= 0:
+        return 0.0
+    if decel <= 0:
+        return v / drag if drag > 0 else math.inf
+    if drag <= 1e-12:
+        return v * v / (2 * decel)
+    return v / drag - decel / drag**2 * math.log1p(drag * v / decel)
 
-    def stop_dist(a_fn):
-        x, u = 0.0, v
-        while u > 0:
-            x += u * dt
-            u -= a_fn(u) * dt
-        return x
 
-    leader = stop_dist(lambda u: decel + float(dyn.alpha1 / dyn.m1) * u)
-    follower = stop_dist(lambda u: float(dyn.force_max / dyn.m2) + float(dyn.alpha2 / dyn.m2) * u)
+def kinematic_floor(dyn: jp.CarFollowing, v_follower: float, decel: float, v_leader=None):
+    """The smallest gap (m) at which a follower at ``v_follower`` m/s, braking with all its
+    force and its drag from the moment the leader (at ``v_leader``, default the same speed)
+    starts braking at ``decel`` m/s^2 (plus drag), still stops short of it; 0 when it does at
+    any gap."""
+    v_leader = v_follower if v_leader is None else v_leader
+    leader = stopping_distance(v_leader, decel, float(dyn.alpha1 / dyn.m1))
+    follower = stopping_distance(
+        v_follower, float(dyn.force_max / dyn.m2), float(dyn.alpha2 / dyn.m2)
+    )
     return max(0.0, follower - leader)
+
+
+@functools.partial(jax.jit, static_argnames=("cfg", "k_brake"))
+def _runs(scene, dyn, ctrl, ref, inits, *, cfg, k_brake):
+    """Per run: minimum spacing, collision flag and time, and spacing, leader and follower
+    speed at frame ``k_brake`` (the brake's onset)."""
+
+    def one(init):
+        tr = jp.simulate(scene, dyn, ctrl, init, reference=ref, config=cfg)
+        k = k_brake
+        return (jnp.min(tr.spacing), tr.collided, tr.t_collision, tr.spacing[k], tr.v1[k],
+                tr.v2[k])  # fmt: skip
+
+    return jax.vmap(one)(inits)
 
 
 def run(
     out_dir,
     *,
-    decels=(1.0, 2.0, 3.0, 4.0, 6.0, 8.0),
+    decels=(0.0, 1.0, 2.0, 3.0, 4.0, 6.0, 8.0),
     references=("oracle", "learned"),
     controllers=("P", "PD"),
     sbar=20.0,
@@ -91,21 +120,35 @@ def run(
     per_run = {}
     t0 = time.perf_counter()
     jobs = [(r, c, d) for r in references for c in controllers for d in decels]
-    for ref_name, ctrl_name, d in jobs:
+    k_brake = int(round(at * fps))
+    for ref_name, ctrl_name, d in tqdm(jobs, desc="braking", unit="sweep", disable=not progress):
         dyn = base.replace(profile=jp.LeaderProfile.braking(at, d))
-        summ = jp.sweep(scene, dyn, ctrls[ctrl_name], inits, reference=refs[ref_name],
-                        config=cfg, progress=progress)  # fmt: skip
-        smin = np.asarray(summ.min_spacing_m)
-        col = np.asarray(summ.collided)
+        cfg_d = dataclasses.replace(cfg, substeps=dyn.min_substeps(cfg.dt))
+        check_inputs(scene, dyn, ctrls[ctrl_name], inits, cfg_d, refs[ref_name])
+        arrays = _runs(scene, dyn, ctrls[ctrl_name], refs[ref_name], inits, cfg=cfg_d,
+                    k_brake=k_brake)  # fmt: skip
+        smin, col, t_col, s_b, v1_b, v2_b = (np.asarray(a, np.float64) for a in arrays)
+        col = col.astype(bool)
+        floor = np.array([kinematic_floor(base, v2, d, v1) + cfg.s_min
+                          for v1, v2 in zip(v1_b, v2_b, strict=True)])  # fmt: skip
+        before = col & (t_col < at)
+        plant_bound = col & ~before & (s_b < floor)
+        loop_bound = col & ~before & ~plant_bound
         rows.append({
             "reference": ref_name, "controller": ctrl_name, "decel_mps2": d,
-            "runs": int(col.size),
-            "collision_rate": float(col.mean()),
-            "min_spacing_m": float(smin.min()),
-            "median_min_spacing_m": float(np.median(smin)),
-            "kinematic_floor_m": kinematic_floor(base, float(base.vbar), d),
+            "runs": int(col.size), "collision_rate": float(col.mean()),
+            "collisions_before_braking": int(before.sum()),
+            "collisions_plant_bound": int(plant_bound.sum()),
+            "collisions_loop_bound": int(loop_bound.sum()),
+            "min_spacing_m": float(smin.min()), "median_min_spacing_m": float(np.median(smin)),
+            "median_gap_at_brake_m": float(np.median(s_b)),
+            "median_floor_at_brake_m": float(np.median(floor)),
         })  # fmt: skip
-        per_run[f"{ref_name}/{ctrl_name}@{d:g}"] = {"min_spacing_m": smin, "collided": col}
+        per_run[f"{ref_name}/{ctrl_name}@{d:g}"] = {
+            "min_spacing_m": smin, "collided": col, "t_collision_s": t_col,
+            "gap_at_brake_m": s_b, "leader_speed_at_brake_mps": v1_b,
+            "follower_speed_at_brake_mps": v2_b, "kinematic_floor_m": floor,
+        }  # fmt: skip
     wall = time.perf_counter() - t0
     result = {
         "settings": {
@@ -151,23 +194,21 @@ def _plot(result, path, decels, pairs, grid, inits):
     axes[1, 0].axis("off")
     n2, n3 = grid
     s0 = np.asarray(inits.spacing).reshape(n2, n3)[:, 0]
+    order = np.argsort(s0)  # initial_grid runs x2 upwards, so spacings downwards
+    s0 = s0[order]
     v0 = np.asarray(inits.follower_speed).reshape(n2, n3)[0]
-    floors = [row["kinematic_floor_m"] for row in result["rows"][: len(decels)]]
+    step = (s0[-1] - s0[0]) / max(1, n2 - 1) / 2
     for k, (ref, ctrl) in enumerate(pairs):
         ax = axes[k % 2, 1 + k // 2]
         m = np.array([result["runs"][f"{ref}/{ctrl}@{d:g}"]["min_spacing_m"].reshape(n2, n3)
-                      .min(1) for d in decels])  # fmt: skip
+                      .min(1)[order] for d in decels])  # fmt: skip
         im = ax.imshow(m, origin="lower", aspect="auto", cmap="RdYlGn", vmin=0, vmax=s0.max(),
-                       extent=(s0.min(), s0.max(), -0.5, len(decels) - 0.5))  # fmt: skip
-        ax.step(floors, range(len(decels)), "k--", where="mid",
-                label="kinematic floor (ideal follower)")  # fmt: skip
-        ax.set_xlim(0.0, s0.max() + 1.0)
+                       extent=(s0[0] - step, s0[-1] + step, -0.5, len(decels) - 0.5))  # fmt: skip
         ax.set_yticks(range(len(decels)), [f"{d:g}" for d in decels])
         ax.set_xlabel("initial spacing (m)")
         ax.set_ylabel("leader deceleration (m/s²)")
         ax.set_title(f"{ref}, {ctrl}: worst min spacing, follower at "
                      f"{v0.min():.1f}–{v0.max():.1f} m/s", fontsize=8)  # fmt: skip
-        ax.legend(fontsize=7, loc="upper right")
         fig.colorbar(im, ax=ax, label="minimum spacing (m); 1 m = collision")
     fig.tight_layout()
     atomic_write(path, lambda p: fig.savefig(p, format="png", dpi=100))
@@ -176,23 +217,25 @@ def _plot(result, path, decels, pairs, grid, inits):
 
 def markdown(rows) -> str:
     lines = [
-        "| reference | controller | deceleration (m/s²) | collision rate | min spacing (m) | "
-        "median min spacing (m) | kinematic floor (m) |",
-        "|---|---|---|---|---|---|---|",
+        "| reference | controller | deceleration (m/s²) | collision rate | of which: before "
+        "braking / plant-bound / loop-bound | min spacing (m) | median min spacing (m) | "
+        "median gap at brake onset (m) | median floor at onset (m) |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
-        lines.append(
-            f"| {r['reference']} | {r['controller']} | {r['decel_mps2']:g} | "
-            f"{r['collision_rate']:.2f} | {r['min_spacing_m']:.2f} | "
-            f"{r['median_min_spacing_m']:.2f} | {r['kinematic_floor_m']:.1f} |"
-        )
+        split = (f"{r['collisions_before_braking']} / {r['collisions_plant_bound']} / "
+                 f"{r['collisions_loop_bound']}")  # fmt: skip
+        lines.append(f"| {r['reference']} | {r['controller']} | {r['decel_mps2']:g} | "
+                     f"{r['collision_rate']:.2f} | {split} | {r['min_spacing_m']:.2f} | "
+                     f"{r['median_min_spacing_m']:.2f} | {r['median_gap_at_brake_m']:.1f} | "
+                     f"{r['median_floor_at_brake_m']:.1f} |")  # fmt: skip
     return "\n".join(lines) + "\n"
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("-o", "--output", default="docs/braking")
-    ap.add_argument("--decels", default="1,2,3,4,6,8", help="m/s^2, comma-separated")
+    ap.add_argument("--decels", default="0,1,2,3,4,6,8", help="m/s^2 (0: no braking)")
     ap.add_argument("--references", default="oracle,learned")
     ap.add_argument("--controllers", default="P,PD")
     ap.add_argument("--grid", default="7x7")

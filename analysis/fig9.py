@@ -92,19 +92,31 @@ def equilibrium_spacing(scene, dyn, ctrl, s_grid, reference=None) -> float | Non
     return nearest_root(s_grid, r, float(dyn.sbar))
 
 
-def window_stats(t, s, u, sbar, force_max, window, stop=None) -> dict:
+def window_stats(t, s, u, sbar, force_max, window, stop=None, v2=None) -> dict:
     """Statistics of one run (numpy): spacing ``s`` (m) and force error ``u`` (N) at times
     ``t`` (s), over ``window = (t0, t1)`` (t1 None: to the end). The follower's throttle is
     ``-u / force_max`` (no feedforward), saturated at |throttle| >= 1. ``park_spacing_m`` is
-    the mean spacing over the last 10 s when the leader stopped at ``stop`` s, else None."""
+    the mean spacing over the last 10 s when the leader stopped at ``stop`` s and the
+    follower's speed ``v2`` (m/s) stayed under 0.05 m/s there (parked, not still rolling);
+    else None."""
     t, s, u = (np.asarray(a, np.float64) for a in (t, s, u))
     t1 = t[-1] if window[1] is None else window[1]
     w = (t >= window[0]) & (t <= t1)
+    if not w.any():
+        raise jp.JaxpixError(
+            f"the statistics window {window[0]:g}-{t1:g} s holds no frame of a {t[-1]:g} s run; "
+            "run longer or give an earlier window"
+        )
     sw, dev = s[w], s[w] - sbar
     side = np.sign(dev[dev != 0])
-    park = None
+    park = final_speed = None
+    if v2 is not None:
+        v2 = np.asarray(v2, np.float64)
+        final_speed = float(v2[-1])
     if stop is not None and t[-1] > stop + 10.0:
-        park = float(np.mean(s[t >= t[-1] - 10.0]))
+        last = t >= t[-1] - 10.0
+        if v2 is None or np.max(np.abs(v2[last])) < 0.05:
+            park = float(np.mean(s[last]))
     return {
         "mean_spacing_m": float(sw.mean()),
         "offset_m": float(sw.mean() - sbar),
@@ -114,6 +126,7 @@ def window_stats(t, s, u, sbar, force_max, window, stop=None) -> dict:
         "saturated_fraction": float(np.mean(np.abs(u[w]) >= force_max * (1 - 1e-6))),
         "min_spacing_m": float(s.min()),
         "final_spacing_m": float(s[-1]),
+        "final_follower_speed_mps": final_speed,
         "park_spacing_m": park,
     }
 
@@ -143,10 +156,16 @@ def run(
     from tqdm.auto import tqdm
 
     out = Path(out_dir)
+    if scenario.window[0] > scenario.duration:
+        raise jp.JaxpixError(
+            f"the statistics window starts at {scenario.window[0]:g} s, after the "
+            f"{scenario.duration:g} s run ends; run longer or give an earlier window"
+        )
     synth = jp.load_synthesizer(checkpoint) if "learned" in references else None
     size = size or (synth.config.size if synth is not None else 64)
     camera = jp.Camera(width=size, height=size)
     cfg = jp.SimConfig(duration=scenario.duration, fps=scenario.fps)
+    cfg = dataclasses.replace(cfg, substeps=scenario.dynamics(sbars[0]).min_substeps(cfg.dt))
     combos = [(st, co, sb) for st, co in cases for sb in sbars]
     scenes = jp.Scene(
         camera,
@@ -180,7 +199,7 @@ def run(
             s_eq = equilibrium_spacing(scene_i, dyn_i, ctrl, np.linspace(4.0, 80.0, 305), ref)
             t, s = np.asarray(trajs.t[i]), np.asarray(trajs.spacing[i])
             stats = window_stats(t, s, trajs.u[i], sbar, float(dyn_i.force_max),
-                                 scenario.window, scenario.stop)  # fmt: skip
+                                 scenario.window, scenario.stop, v2=trajs.v2[i])  # fmt: skip
             rows.append(
                 {
                     "scenario": scenario.name,

@@ -87,6 +87,8 @@ class LoopSettings:
         config = jp.SimConfig(
             duration=self.duration, fps=self.fps, mode=self.mode, background=self.background
         )
+        # a braking leader may need more ODE steps per frame than one
+        config = dataclasses.replace(config, substeps=dyn.min_substeps(config.dt))
         return scene, dyn, ctrl, config
 
     def dynamics(self):

@@ -74,6 +74,7 @@ def _setup(cfg: TuneSettings):
     val = make_episodes(jp.TRAIN_STREETS, jp.TRAIN_COLOURS, (10.0, 20.0), cfg.n_val, k2, dyn=dyn)
     test = make_episodes(jp.HELDOUT_STREETS, HELDOUT_COLOURS, (15.0,), cfg.n_test, k3, dyn=dyn)
     sim = jp.SimConfig(duration=cfg.duration, fps=cfg.fps)
+    sim = dataclasses.replace(sim, substeps=dyn.min_substeps(sim.dt))  # a braking leader
     return camera, ref, train, val, test, sim, dyn
 
 

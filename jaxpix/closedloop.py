@@ -278,3 +278,10 @@ def check_inputs(scene, dynamics, controller, init, config, reference=None):
     if hasattr(reference, "check"):
         reference.check(scene.camera)
     check_initial(init).check(config.s_min)
+    need = dynamics.min_substeps(config.dt)
+    if config.substeps < need:
+        raise JaxpixError(
+            f"the leader's brake is too stiff for {config.substeps} ODE step(s) per frame at "
+            f"{config.fps:g} fps (it would creep or oscillate when stopped); use "
+            f"SimConfig(substeps={need}) or a larger profile v_stop"
+        )

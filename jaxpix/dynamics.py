@@ -37,6 +37,7 @@ pace, 1.16 m/s cruise, 1.34 s time constant); ``analysis/seed_plant.py`` makes t
 from __future__ import annotations
 
 import enum
+import math
 
 import jax.numpy as jnp
 import numpy as np
@@ -126,7 +127,8 @@ class LeaderProfile:
     def braking(cls, at: float, decel: float, throttle: float = 0.2) -> LeaderProfile:
         """Cruise throttle, then at ``at`` s off the throttle and on the brakes with ``decel``
         m/s^2 to a stop, and stopped to the end."""
-        return cls.knots([(0.0, throttle, 0.0), (at, throttle, 0.0), (at + RAMP_S, 0.0, decel)])
+        head = [(0.0, throttle, 0.0)] if _after_start(at) else []
+        return cls.knots([*head, (at, throttle, 0.0), (at + RAMP_S, 0.0, decel)])
 
     @classmethod
     def stop_and_go(
@@ -135,9 +137,10 @@ class LeaderProfile:
         """Cruise, brake at ``at`` s with ``decel`` m/s^2, stay braked ``hold`` s after the
         brakes come on, then release them and take the cruise throttle again."""
         go = at + RAMP_S + hold
+        head = [(0.0, throttle, 0.0)] if _after_start(at) else []
         return cls.knots(
-            [(0.0, throttle, 0.0), (at, throttle, 0.0), (at + RAMP_S, 0.0, decel),
-             (go, 0.0, decel), (go + RAMP_S, throttle, 0.0)]
+            [*head, (at, throttle, 0.0), (at + RAMP_S, 0.0, decel), (go, 0.0, decel),
+             (go + RAMP_S, throttle, 0.0)]
         )  # fmt: skip
 
     @classmethod
@@ -182,6 +185,12 @@ class LeaderProfile:
         )
 
 
+def _after_start(at) -> bool:
+    """Whether a manoeuvre at ``at`` s needs a knot at 0 before it (a traced time: yes)."""
+    v = concrete(at)
+    return v is None or float(v) > 0
+
+
 def parse_profile(spec: str) -> LeaderProfile | None:
     """A command line's ``--leader-profile``: None for plain ``cruise`` (eq. (1) exactly, no
     schedule to evaluate), else ``LeaderProfile.parse(spec)``."""
@@ -213,6 +222,9 @@ class InitialState:
 
     def _values(self):
         return self.spacing, self.leader_speed, self.follower_speed, self.position
+
+    def __bool__(self) -> bool:
+        return True
 
     def __len__(self) -> int:
         shape = np.broadcast_shapes(*(np.shape(v) for v in self._values()))
@@ -312,6 +324,18 @@ class CarFollowing:
         f2 = jnp.clip(ff - u, -self.force_max, self.force_max)
         return self.fbar2 - f2
 
+    def min_substeps(self, dt: float) -> int:
+        """The fewest ODE steps per frame interval ``dt`` (s) that keep the leader's brake
+        stable: its stiffness near a stop is brake / v_stop (1/s), and one Tsit5 step of h s
+        needs h * stiffness <= 2 (past that the stopped car creeps or oscillates)."""
+        if self.profile is None:
+            return 1
+        b, v = concrete(self.profile.brake), concrete(self.profile.v_stop)
+        if b is None or v is None or b.size == 0:
+            return 1
+        stiff = float(np.max(b) / np.min(v))
+        return max(1, math.ceil(stiff * dt / 2.0 - 1e-9))
+
     def leader_force(self, t, v1):
         """The leader's tractive minus braking force (N) at time ``t`` (s), speed ``v1``."""
         if self.profile is None:
@@ -395,7 +419,9 @@ class CarFollowing:
 # Plant presets
 
 # The seed plant: eq. (1)'s first-order class fitted by least squares to the leader's speed in
-# the seed paper's CARLA runs (throttle 0.2, from its start 1.5 s into the run):
+# the seed paper's CARLA runs (throttle 0.2, from its start 1.5 s into the run; the points
+# of the authors' logs as the project's reference notes give them, 0.90 m/s at 2.5 s and
+# 1.15 m/s at 8.5 s included):
 # v(t) = vbar (1 - exp(-t / tau)) gives vbar = 1.157 m/s, tau = 1.343 s, RMS residual
 # 0.063 m/s, worst 0.10 m/s (the slow creep from 1.13 m/s at 6.5 s to 1.25 m/s at 60 s is
 # outside a one-time-constant model). Speed data fix only tau = m / alpha; the mass is assumed
@@ -423,6 +449,11 @@ def plant(kind: Plant | str = Plant.ROAD, **overrides) -> CarFollowing:
     if kind is Plant.ROAD:
         return CarFollowing(**overrides)
     alpha = SEED_MASS / SEED_TAU
+    if "vbar" in overrides or "alpha1" in overrides or "alpha2" in overrides:
+        raise JaxpixError(
+            "the seed plant's vbar and drag are its fit; override force_max, masses, sbar, "
+            "feedforward or profile, or build CarFollowing(...) for another plant"
+        )
     base = dict(
         m1=SEED_MASS,
         m2=SEED_MASS,

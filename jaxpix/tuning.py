@@ -32,7 +32,7 @@ from jaxpix.camera import Camera
 from jaxpix.closedloop import SimConfig, check_inputs, simulate
 from jaxpix.control import PAPER_GAIN, Scene
 from jaxpix.dynamics import CarFollowing, InitialState
-from jaxpix.errors import JaxpixError
+from jaxpix.errors import JaxpixError, concrete
 from jaxpix.scene import get_leader, get_street, stack
 from jaxpix.stability import summarize
 
@@ -59,19 +59,19 @@ class Episodes:
     leader: object
     sbar: jnp.ndarray
     init: InitialState  # physical, leaves (N,)
+    vbar: jnp.ndarray  # the cruise speed of the plant the episodes were drawn for, m/s
 
     def __len__(self):
         return int(self.sbar.shape[0])
 
 
 def make_episodes(streets, colours, sbars, n: int, key, *, x2_range=(-6.0, 4.0),
-                  x3_range=(-3.0, 3.0), dyn: CarFollowing | None = None) -> Episodes:  # fmt: skip
+                  x3_range=(-3.0, 3.0), dyn: CarFollowing) -> Episodes:  # fmt: skip
     """``n`` problems: street, colour and s̄ drawn uniformly from the given names and values,
     initial x2 (m) and x3 (m/s) uniform in their ranges, x1 = 0, at a random camera position
     in [0, 300) m (explicit PRNG ``key``). The errors are taken against each episode's s̄ and
-    the v̄ of ``dyn`` (default ``CarFollowing()``, the plant the episodes will run on) and
-    stored as physical initial states."""
-    dyn = CarFollowing() if dyn is None else dyn
+    the v̄ of ``dyn`` (the plant the episodes will run on; ``tune`` and ``evaluate`` refuse
+    another) and stored as physical initial states."""
     if n < 1:
         raise JaxpixError(f"need at least one episode, got {n}")
     k1, k2, k3, k4, k5, k6 = jax.random.split(key, 6)
@@ -91,7 +91,19 @@ def make_episodes(streets, colours, sbars, n: int, key, *, x2_range=(-6.0, 4.0),
         leader=stack([get_leader(colours[i]) for i in ci]),
         sbar=jnp.asarray(sb),
         init=InitialState(f32(sb - x2), f32(vbar), f32(vbar - x3), f32(pos)),
+        vbar=jnp.float32(vbar),
     )
+
+
+def check_episodes(episodes: Episodes, dyn: CarFollowing) -> None:
+    """Episodes drawn for one plant must not run on another: their starts are physical
+    speeds around that plant's cruise speed."""
+    a, b = concrete(episodes.vbar), concrete(dyn.vbar)
+    if a is not None and b is not None and not np.allclose(a, b, rtol=1e-5):
+        raise JaxpixError(
+            f"these episodes were drawn for a plant cruising at {float(a):g} m/s, not this "
+            f"one's {float(b):g} m/s; build them with make_episodes(..., dyn=this plant)"
+        )
 
 
 def _terms(gain, camera, episodes, reference, sim: SimConfig, cost: CostConfig, dyn):
@@ -116,6 +128,7 @@ def _terms(gain, camera, episodes, reference, sim: SimConfig, cost: CostConfig, 
 def closed_loop_cost(gain, camera, episodes, reference, sim, cost, dyn=None):
     """The mean cost over ``episodes`` (jittable, differentiable in ``gain``)."""
     dyn = CarFollowing() if dyn is None else dyn
+    check_episodes(episodes, dyn)
     terms, _ = _terms(gain, camera, episodes, reference, sim, cost, dyn)
     return jnp.sum(terms)
 
@@ -193,6 +206,8 @@ def tune(
         raise JaxpixError("steps and eval_every must be >= 1")
     if not (math.isfinite(lr) and lr > 0):
         raise JaxpixError(f"the learning rate must be a positive number, got {lr}")
+    for ep in (train, val):
+        check_episodes(ep, dyn)
     check_inputs(Scene(camera, get_street("downtown"), get_leader("red")), dyn,
                  gain.controller(camera, cost.kind), train.init, sim, reference)  # fmt: skip
     scale = scales(gain)
@@ -326,6 +341,7 @@ def evaluate(gain, camera, episodes, *, reference, sim, cost=None, dyn=None) -> 
     """Cost and closed-loop figures (means over the batch; collisions counted)."""
     cost = cost or CostConfig()
     dyn = dyn or CarFollowing()
+    check_episodes(episodes, dyn)
 
     terms, s = _evaluate_run(gain, camera, episodes, reference, dyn, sim=sim, cost=cost)
     col = np.asarray(s.collided)

@@ -234,3 +234,16 @@ def test_train_bad_config_exits_2(tmp_path, capsys):
     assert main(["train", "--config", "huge", "-o", str(tmp_path)]) == 2
     err = capsys.readouterr().err.strip()
     assert "unknown synthesizer config" in err and "\n" not in err
+
+
+def test_simulate_with_a_braking_leader_on_the_seed_plant(tmp_path):
+    args = ["simulate", "--plant", "seed", "--leader-profile", "brake:0.2:4", "--s0", "10",
+            "--v1", "1.157", "--v2", "1.157", "--duration", "1.5", "--fps", "10", "--width", "8",
+            "--height", "8", "-o", str(tmp_path)]  # fmt: skip
+    assert main(args) == 0
+    rows = np.loadtxt(tmp_path / "trajectory.csv", delimiter=",", skiprows=1)
+    v1 = rows[:, 2]
+    assert v1[0] == pytest.approx(1.157, abs=1e-3)  # physical start on the seed plant
+    assert abs(v1[-1]) < 0.01  # braked at 0.2 s with 4 m/s^2: stopped, and stays so
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["settings"]["leader_profile"] == "brake:0.2:4"

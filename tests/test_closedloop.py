@@ -128,8 +128,9 @@ def _cost(gain, kind="plain"):
     return jnp.mean(traj.x[:, 1] ** 2 + traj.x[:, 2] ** 2)
 
 
-def test_gradient_wrt_scalar_gain_and_pixel_map_match_finite_differences():
-    """One compilation for both: a scalar gain K is the map K * 1, so dJ/dK = sum(dJ/dK_map)."""
+def test_gradient_wrt_gain_map_matches_finite_differences():
+    """One compilation, two directions: the uniform one (a change of the scalar K, as the map
+    K * 1) and a random one. (The scalar leaf's own gradient: tests/test_learned.py.)"""
     with jax.enable_x64(True):
         k = jnp.full(CAM.shape, PAPER_GAIN, jnp.float64)
         g = jax.jit(jax.grad(_cost))(k)

@@ -32,8 +32,9 @@ def test_one_initial_state_means_one_start_under_any_sbar():
     grid = jp.initial_grid(jp.CarFollowing(sbar=10.0), (-2.0, 2.0), (0.0, 0.0), (3, 1))
     np.testing.assert_allclose(grid.spacing, [12.0, 10.0, 8.0])
     out = jp.sweep(SCENE, jp.CarFollowing(sbar=20.0), FREE, grid, config=cfg, progress=False)
-    assert out.min_spacing_m.shape == (3,)
-    assert np.all(np.asarray(out.min_spacing_m) <= np.asarray(grid.spacing) + 1e-4)
+    # uncontrolled, the follower stays at rest while the leader pulls away: the closest is
+    # the start, the grid's physical spacing, not a spacing shifted by 10 m
+    np.testing.assert_allclose(out.min_spacing_m, grid.spacing, atol=1e-4)
 
 
 def test_tuning_episodes_are_physical_for_their_plant():
@@ -43,7 +44,15 @@ def test_tuning_episodes_are_physical_for_their_plant():
     ep = make_episodes(("downtown",), ("red",), (10.0, 20.0), 6, jax.random.key(1),
                        x2_range=(-1.0, 1.0), x3_range=(0.0, 0.0), dyn=seed)  # fmt: skip
     np.testing.assert_allclose(ep.init.follower_speed, float(seed.vbar), rtol=1e-6)
+    np.testing.assert_allclose(ep.init.leader_speed, float(seed.vbar), rtol=1e-6)  # x1 = 0
     assert np.all(np.abs(np.asarray(ep.init.spacing) - np.asarray(ep.sbar)) <= 1.0 + 1e-6)
+    # episodes drawn for the seed plant do not run on the road plant
+    from jaxpix.gains import ScalarGain
+    from jaxpix.tuning import CostConfig, evaluate
+
+    with pytest.raises(jp.JaxpixError, match="drawn for a plant cruising at 1.157"):
+        evaluate(ScalarGain(1.0), CAM, ep, reference=jp.OracleReference(),
+                 sim=jp.SimConfig(1.0, 5.0), cost=CostConfig(), dyn=jp.CarFollowing())  # fmt: skip
 
 
 def _leader_reference(dyn, profile, v0, ts):
@@ -102,6 +111,34 @@ def test_cruise_profile_is_eq1_exactly_and_profiles_vmap_and_differentiate():
     fd = float(one(2.05) - one(1.95)) / 0.1
     assert g < 0 and abs(g - fd) <= 0.02 * abs(fd), (g, fd)
 
+    # ... and in its times: braking later leaves a larger gap
+    def spacing_at_end(at):
+        dyn = jp.CarFollowing(profile=jp.LeaderProfile.braking(at, 3.0))
+        init = jp.InitialState(30.0, dyn.vbar, dyn.vbar)
+        return jp.simulate(SCENE, dyn, FREE, init, config=cfg).spacing[-1]
+
+    # (off the step grid: a knot exactly on a solver stage has one-sided derivatives)
+    gt = float(jax.jit(jax.grad(spacing_at_end))(1.07))
+    late = jax.jit(spacing_at_end)
+    fdt = float(late(1.08) - late(1.06)) / 0.02
+    assert gt > 0 and abs(gt - fdt) <= 0.02 * abs(fdt), (gt, fdt)
+
+
+def test_a_stopped_leader_stays_stopped_at_the_cli_frame_rates():
+    """Near a stop the brake is stiff (brake / v_stop per second): too few ODE steps per frame
+    would let the stopped car creep or oscillate; simulate refuses them, min_substeps gives
+    enough."""
+    dyn = jp.CarFollowing(profile=jp.LeaderProfile.braking(0.5, 6.0))
+    v = dyn.vbar
+    init = jp.InitialState(100.0, v, v)
+    few = jp.SimConfig(duration=6.0, fps=10.0)
+    with pytest.raises(jp.JaxpixError, match="substeps=3"):
+        jp.simulate(SCENE, dyn, FREE, init, config=few)
+    cfg = jp.SimConfig(duration=6.0, fps=10.0, substeps=dyn.min_substeps(few.dt))
+    traj = jp.simulate(SCENE, dyn, FREE, init, config=cfg)
+    stopped = np.asarray(traj.v1)[np.asarray(traj.t) > 3.5]  # 13.3 m/s at 6 m/s^2: ~2.3 s
+    assert np.all(np.abs(stopped) < 0.01), stopped
+
 
 @pytest.mark.parametrize(
     "spec, words",
@@ -115,6 +152,7 @@ def test_cruise_profile_is_eq1_exactly_and_profiles_vmap_and_differentiate():
         ("0,1.5,0", "throttle"),
         ("0,0.2,-1", "brake"),
         ("brake:3", "cannot read"),
+        ("brake:-1:3", "negative"),
         ("zoom", "cannot read"),
     ],
 )
@@ -132,6 +170,9 @@ def test_profile_presets_and_knots():
     np.testing.assert_allclose(brk, [0.0, 0.0, 2.0, 4.0], atol=1e-6)
     k = jp.LeaderProfile.parse("0,0,0; 2,0.5,0")
     np.testing.assert_allclose(k.at(1.0)[0], 0.25)
+    at0 = jp.LeaderProfile.parse("brake:0:4")  # braking from the start
+    np.testing.assert_allclose(at0.at(0.0)[0], 0.2)
+    np.testing.assert_allclose(at0.at(1.0)[1], 4.0)
     seed = jp.LeaderProfile.parse("seed:120")
     assert float(seed.at(60.0)[0]) == pytest.approx(0.2) and float(seed.at(121.0)[1]) > 0
 
@@ -165,13 +206,26 @@ def test_window_stats_on_a_hand_built_run():
     st = fig9.window_stats(t, s, u, 20.0, 4000.0, (10.0, 15.0), stop=5.0)
     assert st["park_spacing_m"] == pytest.approx(np.mean(s[t >= 19.0]))
     assert st["min_spacing_m"] == 12.0
+    # a follower still rolling at the end has not parked
+    v2 = np.zeros(30)
+    v2[-3:] = 0.3
+    st = fig9.window_stats(t, s, u, 20.0, 4000.0, (10.0, 15.0), stop=5.0, v2=v2)
+    assert st["park_spacing_m"] is None and st["final_follower_speed_mps"] == pytest.approx(0.3)
+    with pytest.raises(jp.JaxpixError, match="holds no frame"):
+        fig9.window_stats(t, s, u, 20.0, 4000.0, (40.0, None))
 
 
 def test_kinematic_floor_without_drag_is_the_stopping_distance_difference():
     dyn = jp.CarFollowing(alpha1=1e-9, alpha2=1e-9, force_max=3000.0)  # a_f = 2 m/s^2
     assert braking.kinematic_floor(dyn, 10.0, 1.0) == 0.0
     want = 100.0 / 2 * (1 / 2.0 - 1 / 8.0)
-    assert braking.kinematic_floor(dyn, 10.0, 8.0) == pytest.approx(want, abs=0.05)
+    assert braking.kinematic_floor(dyn, 10.0, 8.0) == pytest.approx(want, rel=1e-6)
+    # with drag, against scipy's integration of dv/dt = -(a + k v)
+    a, k, v0 = 3.0, 0.04, 13.0
+    sol = scipy.integrate.solve_ivp(lambda t, y: [y[1], -(a + k * y[1])], (0, 10), [0.0, v0],
+                                    events=lambda t, y: y[1], rtol=1e-10, atol=1e-10)  # fmt: skip
+    assert braking.stopping_distance(v0, a, k) == pytest.approx(sol.y_events[0][0][0], rel=1e-6)
+    assert braking.stopping_distance(v0, 0.0, 0.0) == float("inf")  # never stops
 
 
 def test_fig9_runs_start_from_rest_ten_metres_apart_at_both_sbar(tmp_path):

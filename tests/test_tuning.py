@@ -19,7 +19,7 @@ def _episodes(n=2, seed=0):
     key = jax.random.key(seed)
     return make_episodes(
         ("downtown", "dusk"), ("red", "blue"), (10.0, 12.0), n, key,
-        x2_range=(-3.0, 2.0), x3_range=(-1.0, 1.0),
+        x2_range=(-3.0, 2.0), x3_range=(-1.0, 1.0), dyn=DYN,
     )  # fmt: skip
 
 
