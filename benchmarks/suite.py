@@ -108,10 +108,8 @@ class Problem:
     def inits(self, n: int):
         # spacings 6..16 m around s̄ = 10 m, relative speeds -2..2 m/s, positions 0..200 m
         v = float(self.dyn.vbar)
-        f32 = lambda a: jnp.asarray(a, jnp.float32)  # noqa: E731
-        return jp.InitialState(f32(np.linspace(6.0, 16.0, n)), f32(np.full(n, v)),
-                               f32(v + np.linspace(-2.0, 2.0, n)[::-1]),
-                               f32(np.linspace(0, 200, n)))  # fmt: skip
+        return jp.InitialState(np.linspace(6.0, 16.0, n), v, v + np.linspace(-2.0, 2.0, n)[::-1],
+                               np.linspace(0, 200, n)).broadcast()  # fmt: skip
 
     def x0s(self, n: int):
         """The same starts in this plant's error coordinates (x1, x2, x3, p), (n, 4)."""

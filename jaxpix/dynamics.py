@@ -214,7 +214,7 @@ class InitialState:
     position: Float[Array, "..."] | float = 0.0
 
     def broadcast(self) -> InitialState:
-        """Every leaf a float32 array of one common shape."""
+        """Every leaf an array of one common shape (float32; float64 under x64)."""
         a = jnp.broadcast_arrays(
             *(jnp.asarray(v, jnp.result_type(v, jnp.float32)) for v in self._values())
         )

@@ -92,8 +92,7 @@ def initial_grid(dynamics, x2_range, x3_range, grid=(21, 21), x1=0.0, position=0
         raise JaxpixError(
             f"x2 range {tuple(x2_range)} reaches spacings <= 0 at sbar = {sbar:g} m; keep x2 < sbar"
         )
-    f32 = lambda a: jnp.asarray(np.broadcast_to(a, spacing.shape), jnp.float32)  # noqa: E731
-    return InitialState(f32(spacing), f32(vbar - x1), f32(vbar - g3.ravel()), f32(position))
+    return InitialState(spacing, vbar - x1, vbar - g3.ravel(), position).broadcast()
 
 
 def _as_rows(inits: InitialState) -> np.ndarray:

@@ -85,12 +85,11 @@ def make_episodes(streets, colours, sbars, n: int, key, *, x2_range=(-6.0, 4.0),
     if np.any(sb - x2 <= 1.5):
         raise JaxpixError("an initial spacing s̄ - x2 is within 1.5 m; shrink x2_range")
     vbar = float(dyn.vbar)
-    f32 = lambda a: jnp.asarray(np.broadcast_to(a, (n,)), jnp.float32)  # noqa: E731
     return Episodes(
         street=stack([get_street(streets[i]) for i in si]),
         leader=stack([get_leader(colours[i]) for i in ci]),
         sbar=jnp.asarray(sb),
-        init=InitialState(f32(sb - x2), f32(vbar), f32(vbar - x3), f32(pos)),
+        init=InitialState(sb - x2, vbar, vbar - x3, pos).broadcast(),
         vbar=jnp.float32(vbar),
     )
 
