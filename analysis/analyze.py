@@ -59,7 +59,8 @@ class AnalyzeSettings:
 
 def trained_sbar_warning(sbar: float, info: dict) -> str | None:
     """A message when s̄ lies outside the synthesizer's trained references."""
-    sbars = info.get("data", {}).get("sbars") or [10.0, 20.0, 30.0]
+    stream = info.get("stream") or {}  # fine-tuned on rendered batches: s̄ in a range
+    sbars = stream.get("sbar_range") or (info.get("data") or {}).get("sbars") or [10.0, 30.0]
     lo, hi = min(sbars), max(sbars)
     if sbar < lo:
         return f"sbar = {sbar:g} m is {lo - sbar:g} m below the trained range [{lo:g}, {hi:g}] m"
@@ -202,6 +203,7 @@ def analyze(out_dir, settings: AnalyzeSettings | None = None, *, progress: bool 
         comparison = (
             f"empirical {emp_b:.2f} {'<=' if emp_b <= theo_b else '>'} theoretical {theo_b:.2f}"
         )
+    control = _control_quality(synth, cfg, dyn, gain, out / "control_curve.png")
     failing = [r["name"] for r in rows if not r["passed"]]
     report = {
         "settings": {**dataclasses.asdict(cfg), "streets": list(streets)},
@@ -214,6 +216,7 @@ def analyze(out_dir, settings: AnalyzeSettings | None = None, *, progress: bool 
         "theorem2": theory,
         "empirical": empirical,
         "comparison": comparison,
+        "control": control,
         "seconds": time.perf_counter() - t0,
     }
     _plot_assumptions(curves, k, out / "assumptions.png", kind)
@@ -222,6 +225,34 @@ def analyze(out_dir, settings: AnalyzeSettings | None = None, *, progress: bool 
     atomic_write(out / "report.json", lambda t: Path(t).write_text(json.dumps(report, indent=1)))
     atomic_write(out / "report.md", lambda t: Path(t).write_text(markdown(report)))
     return report
+
+
+def _control_quality(synth, cfg: AnalyzeSettings, dyn, gain, path) -> list[dict]:
+    """The control curve of the analysed street and leader over s in [4, 80] m, learned
+    against exact (``jaxpix.quality``), and its plot."""
+    from jaxpix.quality import Case, control_curves, control_metrics
+
+    s_grid = np.arange(4.0, 80.0 + 1e-9, 0.5)
+    curves = control_curves(synth, [Case(cfg.street, cfg.leader)], [cfg.sbar], s_grid,
+                            gain=gain, dynamics=dyn)  # fmt: skip
+    rows = control_metrics(curves, dynamics=dyn)
+    fig, ax = plt.subplots(figsize=(6.5, 3.8))
+    for kind, col in (("plain", "C0"), ("generalized", "C1")):
+        ax.plot(s_grid, -curves.star[kind][0, 0], ":", color=col, label=f"exact, {kind}")
+        ax.plot(s_grid, -curves.hat[kind][0, 0], "-", color=col, label=f"learned, {kind}")
+    ax.axhline(0, color="k", lw=0.6)
+    ax.axhline(float(dyn.alpha2 * dyn.vbar), color="grey", lw=0.6, ls="--",
+               label="cruise force (no feedforward)")  # fmt: skip
+    ax.axvline(cfg.sbar, color="k", ls="--", lw=0.6)
+    ax.set_ylim(-2 * float(dyn.force_max), 2 * float(dyn.force_max))
+    ax.set_xlabel("spacing s (m)")
+    ax.set_ylabel("follower force -u (N)")
+    ax.set_title(f"control curve, {cfg.street} {cfg.leader}, s̄ = {cfg.sbar:g} m", fontsize=9)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    atomic_write(path, lambda t: fig.savefig(t, format="png", dpi=100))
+    plt.close(fig)
+    return rows
 
 
 def _plot_assumptions(curves, k, path, kind):
@@ -360,4 +391,18 @@ def markdown(r: dict) -> str:
     if r["failing_assumptions"]:
         lines += ["", "Failing assumptions: " + ", ".join(r["failing_assumptions"]) + "."]
     lines += ["", "![Theorem 2](uub.png)", ""]
+    pct = lambda v: "no root" if v is None else f"{100 * v:.1f} %"  # noqa: E731
+    m = lambda v: "none" if v is None else f"{v:.2f} m"  # noqa: E731
+    lines += ["## Control quality (learned against exact, s from 4 to 80 m)", "",
+              "| error | max abs(u - u*) (N) | RMS (N) | equilibrium with ff (oracle) | error "
+              "| without ff (oracle) | error | sign right everywhere |",
+              "|---|---|---|---|---|---|---|---|"]  # fmt: skip
+    for c in r.get("control", []):
+        lines.append(
+            f"| {c['kind']} | {c['max_du_N']:.0f} | {c['rms_du_N']:.0f} "
+            f"| {m(c['eq_ff_m'])} ({m(c['eq_ff_oracle_m'])}) | {pct(c['eq_ff_rel_error'])} "
+            f"| {m(c['eq_noff_m'])} ({m(c['eq_noff_oracle_m'])}) | {pct(c['eq_noff_rel_error'])} "
+            f"| {'yes' if c['sign_ok'] else 'no: ' + str(c['wrong_sign_m'][:4])} |"
+        )
+    lines += ["", "![control curve](control_curve.png)", ""]
     return "\n".join(lines)

@@ -20,6 +20,7 @@ Figs. 5-6: camera and synthesized views for one s̄ across streets), ``views_acr
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 from pathlib import Path
 
@@ -35,6 +36,14 @@ from tqdm.auto import tqdm  # noqa: E402
 import jaxpix as jp  # noqa: E402
 from analysis.runs import json_ready  # noqa: E402
 from jaxpix.images import atomic_write, contact_sheet  # noqa: E402
+from jaxpix.quality import (  # noqa: E402
+    KINDS,
+    Case,
+    ControlCurves,
+    control_curves,
+    control_metrics,
+    epsilon2,
+)
 from jaxpix.stability import nearest_root  # noqa: E402
 
 SBARS = (10.0, 15.0, 20.0, 25.0, 30.0)
@@ -246,6 +255,148 @@ def plot_curves(raw: dict, path: Path, keys) -> Path:
     return path
 
 
+# ---------------------------------------------------------------------------------------------
+# Control-space quality (the headline metric: what the loop consumes)
+
+SIGN_MARGIN = 1.0  # m: the sign is judged at spacings at least this far from s̄
+EPS2_REGION = (-6.0, 4.0)  # x2 (m): the region `jaxpix analyze` sweeps, for ε2 at s̄ = 10 m
+EPS2_CASE = ("harbour", "red")  # the street and colour `jaxpix analyze` measures by default
+
+
+def control_cases(quick: bool = False) -> list[Case]:
+    return [Case(c["street"], c["colour"], c["position"], c["split"]) for c in default_cases(quick)]
+
+
+def summarize_control(rows: list[dict]) -> list[dict]:
+    """Per (split, s̄, kind): the worst case of each metric (a missing root counts as
+    infinitely wrong) and whether the sign is right in every case."""
+    out = []
+    for split in dict.fromkeys(r["split"] for r in rows):
+        for kind in KINDS:
+            for sbar in sorted({r["sbar_m"] for r in rows if r["split"] == split}):
+                key = (split, sbar, kind)
+                sel = [r for r in rows if (r["split"], r["sbar_m"], r["kind"]) == key]
+                worst = lambda k, sel=sel: float(  # noqa: E731
+                    max(np.inf if r[k] is None else r[k] for r in sel)
+                )
+                out.append({
+                    "split": split, "kind": kind, "sbar_m": sbar, "cases": len(sel),
+                    "max_du_N": worst("max_du_N"),
+                    "max_du_saturated_N": worst("max_du_saturated_N"),
+                    "rms_du_N": float(np.sqrt(np.mean([r["rms_du_N"] ** 2 for r in sel]))),
+                    "worst_eq_ff_rel": worst("eq_ff_rel_error"),
+                    "worst_eq_noff_rel": worst("eq_noff_rel_error"),
+                    "sign_ok": all(r["sign_ok"] for r in sel),
+                    "sign_ok_where_oracle": all(r["sign_ok_where_oracle"] for r in sel),
+                    "oracle_sign_ok": all(r["oracle_sign_ok"] for r in sel),
+                })  # fmt: skip
+    return out
+
+
+def control_targets(rows: list[dict], eps2: float, eps2_today: float = 2342.0) -> list[dict]:
+    """Issue 13's control-space targets, each with its measured worst value and a verdict
+    (generalized error; held-out streets with the red and blue leaders, and with held-out
+    colours)."""
+    gen = [r for r in rows if r["kind"] == "generalized"]
+    held = [r for r in gen if r["split"] == "held-out street"]
+    held_col = [r for r in gen if r["split"] == "held-out street and colour"]
+    worst = lambda sel, k: float(max(np.inf if r[k] is None else r[k] for r in sel))  # noqa: E731
+    checks = [
+        ("equilibrium with feedforward within 5 % of s̄, held-out streets",
+         worst(held, "eq_ff_rel_error"), 0.05),
+        ("equilibrium without feedforward within 5 % of the oracle's, held-out streets",
+         worst(held, "eq_noff_rel_error"), 0.05),
+        ("equilibrium with feedforward within 10 % of s̄, held-out colours",
+         worst(held_col, "eq_ff_rel_error"), 0.10),
+        ("equilibrium without feedforward within 10 % of the oracle's, held-out colours",
+         worst(held_col, "eq_noff_rel_error"), 0.10),
+        ("cases with a wrong-sign spacing (>= 1 m from s̄), all splits",
+         float(sum(not r["sign_ok"] for r in gen)), 0.0),
+        ("... of them where the oracle's own sign is right",
+         float(sum(not r["sign_ok_where_oracle"] for r in gen)), 0.0),
+        ("ε2 (N) at s̄ = 10 m over the analysed region, at most a fifth of today's",
+         eps2, eps2_today / 5),
+    ]  # fmt: skip
+    return [{"target": t, "value": v, "limit": lim, "met": bool(v <= lim)} for t, v, lim in checks]
+
+
+def control_markdown(summary: list[dict], targets: list[dict]) -> str:
+    pct = lambda v: "no root" if not np.isfinite(v) else f"{100 * v:.1f} %"  # noqa: E731
+    yes = lambda b: "yes" if b else "**no**"  # noqa: E731
+    lines = [
+        "| cases | error | s̄ (m) | max abs(u - u*) (N) | saturated | RMS (N) | eq. error with "
+        "ff, worst | without ff vs oracle, worst | sign right | where the oracle's is "
+        "| oracle's sign |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    lines += [
+        f"| {r['split']} ({r['cases']}) | {r['kind']} | {r['sbar_m']:g} | {r['max_du_N']:.0f} "
+        f"| {r['max_du_saturated_N']:.0f} | {r['rms_du_N']:.0f} | {pct(r['worst_eq_ff_rel'])} "
+        f"| {pct(r['worst_eq_noff_rel'])} "
+        f"| {yes(r['sign_ok'])} | {yes(r['sign_ok_where_oracle'])} | {yes(r['oracle_sign_ok'])} |"
+        for r in summary
+    ]
+    lines += ["", "| target | measured | limit | met |", "|---|---|---|---|"]
+    lines += [f"| {t['target']} | {t['value']:.3g} | {t['limit']:.3g} | {yes(t['met'])} |"
+              for t in targets]  # fmt: skip
+    return "\n".join(lines) + "\n"
+
+
+def plot_control(curves: ControlCurves, path: Path, picks) -> Path:
+    """-u(s) (the follower force the controller asks for, N): learned (solid) against exact
+    (dotted), generalized error, one panel per s̄, for the cases in ``picks``."""
+    n = len(curves.sbars)
+    fig, axes = plt.subplots(1, n, figsize=(3.4 * n, 3.4), sharey=True, squeeze=False)
+    for j, sbar in enumerate(curves.sbars):
+        ax = axes[0, j]
+        for c, i in enumerate(picks):
+            case = curves.cases[i]
+            col = f"C{c}"
+            ax.plot(curves.s, -curves.star["generalized"][i, j], ":", color=col, lw=1.2)
+            ax.plot(curves.s, -curves.hat["generalized"][i, j], "-", color=col, lw=1.0,
+                    label=f"{case.street} {case.colour}")  # fmt: skip
+        ax.axhline(0, color="k", lw=0.6)
+        ax.axvline(sbar, color="k", ls="--", lw=0.6)
+        ax.set_ylim(-4000, 4000)
+        ax.set_title(f"s̄ = {sbar:g} m", fontsize=9)
+        ax.set_xlabel("spacing s (m)")
+    axes[0, 0].set_ylabel("follower force -u (N); dotted: exact")
+    axes[0, -1].legend(fontsize=7)
+    fig.tight_layout()
+    atomic_write(path, lambda tmp: fig.savefig(tmp, format="png", dpi=100))
+    plt.close(fig)
+    return path
+
+
+def control_report(synth: jp.Synthesizer, out: Path, *, quick: bool = False,
+                   progress: bool = True) -> dict:  # fmt: skip
+    """Control curves over s in [4, 80] m for every case and s̄ in ``SBARS``: ``control.json``
+    (rows, summary, targets, ε2), ``control.md`` and ``control_curves_learned.png``."""
+    cases = control_cases(quick)
+    step = 2.0 if quick else 0.5
+    curves = control_curves(synth, cases, SBARS, np.arange(4.0, 80.0 + 1e-9, step),
+                            progress=progress)  # fmt: skip
+    rows = control_metrics(curves, margin=SIGN_MARGIN)
+    pick = [i for i, c in enumerate(cases) if (c.street, c.colour) == EPS2_CASE and not c.position]
+    sub = dataclasses.replace(
+        curves, cases=tuple(cases[i] for i in pick), sbars=curves.sbars[:1],
+        star={k: v[pick][:, :1] for k, v in curves.star.items()},
+        hat={k: v[pick][:, :1] for k, v in curves.hat.items()},
+    ) if pick and curves.sbars[0] == 10.0 else None  # fmt: skip
+    eps2 = epsilon2(sub, "generalized", EPS2_REGION) if sub is not None else float("nan")
+    summary = summarize_control(rows)
+    targets = control_targets(rows, eps2)
+    firsts = list(dict.fromkeys(c.split for c in cases))
+    picks = [next(i for i, c in enumerate(cases) if c.split == sp) for sp in firsts]
+    plot_control(curves, out / "control_curves_learned.png", picks)
+    report = json_ready({"eps2_s10_N": eps2, "eps2_region_x2_m": EPS2_REGION,
+                         "summary": summary, "targets": targets, "rows": rows})  # fmt: skip
+    atomic_write(out / "control.json", lambda t: Path(t).write_text(json.dumps(report, indent=1)))
+    md = control_markdown(summary, targets)
+    atomic_write(out / "control.md", lambda t: Path(t).write_text(md))
+    return report
+
+
 def run(out_dir, *, checkpoint=None, quick: bool = False, progress: bool = True) -> dict:
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -261,9 +412,11 @@ def run(out_dir, *, checkpoint=None, quick: bool = False, progress: bool = True)
     street = jp.HELDOUT_STREETS[0]
     plot_curves(raw, out / "control_curves.png", [(street, "white", s) for s in SBARS])
     figures(synth, out)
+    control = control_report(synth, out, quick=quick, progress=progress)
     report = json_ready(
-        {"checkpoint": jp.checkpoint_info(checkpoint), "summary": summary, "rows": rows}
-    )
+        {"checkpoint": jp.checkpoint_info(checkpoint), "summary": summary, "rows": rows,
+         "control": {k: control[k] for k in ("eps2_s10_N", "summary", "targets")}}
+    )  # fmt: skip
     atomic_write(out / "openloop.json", lambda t: Path(t).write_text(json.dumps(report, indent=1)))
     atomic_write(out / "openloop.md", lambda t: Path(t).write_text(table))
     return report
@@ -277,6 +430,7 @@ def main() -> None:
     args = ap.parse_args()
     report = run(args.output, checkpoint=args.checkpoint, quick=args.quick)
     print(markdown_table(report["summary"]))
+    print(Path(args.output, "control.md").read_text())
 
 
 if __name__ == "__main__":

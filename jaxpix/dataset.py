@@ -122,3 +122,133 @@ def make_dataset(config: DataConfig | None = None) -> Dataset:
         spacing=jnp.asarray(spacings[s], jnp.float32),
         group=jnp.asarray(g, jnp.int32),
     )
+
+
+# ---------------------------------------------------------------------------------------------
+# Freshly rendered batches (the control-aware objective's data)
+
+
+@dataclasses.dataclass(frozen=True)
+class StreamConfig:
+    """What a freshly rendered training batch draws from, per sample (static, hashable).
+
+    ``streets``: named training streets; ``extra_streets``: that many more random streets of
+    the *training* styles (seeds from ``street_seed``), so the held-out styles stay unseen.
+    Spacing s log-uniform in ``s_range`` (m, out to the spacings the closed loop visits),
+    s̄ uniform in ``sbar_range`` (m), camera position uniform in ``position_range`` (m).
+    Leader colour: with probability ``p_train_colour`` one of the paper's two (red, blue),
+    else a random hue with saturation >= ``min_saturation`` and value in ``value_range``, so
+    the achromatic held-out colours (white, black) are never drawn. ``photometric``: every
+    image of a sample times one random per-channel factor in [1 - p, 1 + p] (clipped to 1).
+    ``near_fraction`` of the samples instead take s uniform within ``near_width`` m of their
+    s̄ (at least ``s_range[0]``), where the loop's equilibrium is decided."""
+
+    streets: tuple = TRAIN_STREETS
+    extra_streets: int = 60
+    street_seed: int = 1000
+    s_range: tuple = (4.0, 80.0)
+    sbar_range: tuple = (8.0, 32.0)
+    position_range: tuple = (0.0, 500.0)
+    p_train_colour: float = 0.5
+    min_saturation: float = 0.35
+    value_range: tuple = (0.2, 0.95)
+    photometric: float = 0.15
+    near_fraction: float = 0.0
+    near_width: float = 6.0
+    size: int = 64
+
+    def __post_init__(self):
+        lo, hi = self.s_range
+        if not 0 < lo < hi:
+            raise JaxpixError(f"s_range must satisfy 0 < lo < hi metres, got {self.s_range}")
+        if not 0 < self.sbar_range[0] <= self.sbar_range[1]:
+            raise JaxpixError(f"sbar_range must be positive metres, got {self.sbar_range}")
+        if not 0 <= self.p_train_colour <= 1 or not 0 <= self.photometric < 1:
+            raise JaxpixError("p_train_colour must lie in [0, 1] and photometric in [0, 1)")
+        if not 0 <= self.near_fraction <= 1 or not self.near_width > 0:
+            raise JaxpixError("near_fraction must lie in [0, 1] and near_width be > 0 m")
+
+    def street_pool(self):
+        """The streets a batch draws from, stacked: the named ones, then the random ones."""
+        from jaxpix.scene import STREETS, make_street
+
+        styles = [STREETS[n][0] for n in self.streets]
+        extra = [
+            make_street(self.street_seed + i, styles[i % len(styles)])
+            for i in range(self.extra_streets)
+        ]
+        return stack([get_street(n) for n in self.streets] + extra)
+
+
+@struct.dataclass
+class ViewBatch:
+    """One rendered batch: camera frames ``y``, true references ``ybar`` at ``sbar`` and the
+    car-free backgrounds ``y0``, all (N, S, S, 3) in [0, 1]; ``spacing`` and ``sbar`` (N,) m."""
+
+    y: Float[Array, "N S S 3"]
+    ybar: Float[Array, "N S S 3"]
+    y0: Float[Array, "N S S 3"]
+    spacing: Float[Array, " N"]
+    sbar: Float[Array, " N"]
+
+
+def _hsv_to_rgb(h, s, v):
+    k = jnp.mod(jnp.array([5.0, 3.0, 1.0]) + h * 6.0, 6.0)
+    return v - v * s * jnp.clip(jnp.minimum(k, 4.0 - k), 0.0, 1.0)
+
+
+def sample_colours(key, config: StreamConfig, n: int) -> Float[Array, "N 3"]:
+    """``n`` leader body colours (RGB in [0, 1]) drawn as ``config`` says (jittable)."""
+    from jaxpix.scene import LEADER_COLOURS
+
+    k_pick, k_hsv, k_use = jax.random.split(key, 3)
+    paper = jnp.asarray([LEADER_COLOURS[c] for c in TRAIN_COLOURS], jnp.float32)
+    pick = paper[jax.random.randint(k_pick, (n,), 0, len(TRAIN_COLOURS))]
+    hsv = jax.random.uniform(k_hsv, (n, 3))
+    lo_v, hi_v = config.value_range
+    random = jax.vmap(_hsv_to_rgb)(
+        hsv[:, 0],
+        config.min_saturation + (1 - config.min_saturation) * hsv[:, 1],
+        lo_v + (hi_v - lo_v) * hsv[:, 2],
+    )
+    use_paper = jax.random.uniform(k_use, (n, 1)) < config.p_train_colour
+    return jnp.where(use_paper, pick, random)
+
+
+def sample_views(key, config: StreamConfig, pool, n: int) -> ViewBatch:
+    """Render ``n`` random training samples (jittable; ``pool`` from ``config.street_pool()``).
+    Every sample is one street, leader colour, camera position, spacing and s̄."""
+    from jaxpix.renderer import draw_leader, render_background
+    from jaxpix.scene import Leader
+
+    camera = Camera(width=config.size, height=config.size)
+    n_pool = jax.tree_util.tree_leaves(pool)[0].shape[0]
+    keys = jax.random.split(key, 9)
+    street_idx = jax.random.randint(keys[0], (n,), 0, n_pool)
+    lo_s = config.s_range[0]
+    lo, hi = np.log(lo_s), np.log(config.s_range[1])
+    spacing = jnp.exp(jax.random.uniform(keys[1], (n,), minval=lo, maxval=hi))
+    sbar = jax.random.uniform(keys[2], (n,), minval=config.sbar_range[0],
+                              maxval=config.sbar_range[1])  # fmt: skip
+    position = jax.random.uniform(keys[3], (n,), minval=config.position_range[0],
+                                  maxval=config.position_range[1])  # fmt: skip
+    colour = sample_colours(keys[4], config, n)
+    if config.near_fraction > 0:
+        w = config.near_width
+        near = jnp.maximum(sbar + jax.random.uniform(keys[5], (n,), minval=-w, maxval=w), lo_s)
+        spacing = jnp.where(jax.random.uniform(keys[6], (n,)) < config.near_fraction,
+                            near, spacing)  # fmt: skip
+    p = config.photometric
+    jitter = jax.random.uniform(keys[7], (n, 1, 1, 3), minval=1 - p, maxval=1 + p)
+
+    def one(i, colour, s, sb, pos):
+        street = jax.tree_util.tree_map(lambda a: a[i], pool)
+        leader = Leader(colour=colour)
+        y0 = render_background(camera, street, pos)
+        y = draw_leader(camera, leader, s, y0)[0]
+        ybar = draw_leader(camera, leader, sb, y0)[0]
+        return y, ybar, y0
+
+    y, ybar, y0 = jax.vmap(one)(street_idx, colour, spacing, sbar, position)
+    y, ybar, y0 = (jnp.clip(a * jitter, 0.0, 1.0) for a in (y, ybar, y0))
+    return ViewBatch(y, ybar, y0, spacing, sbar)

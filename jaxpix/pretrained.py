@@ -16,7 +16,7 @@ import jax.numpy as jnp
 
 from jaxpix.checkpoints import restore_raw, save_checkpoint
 from jaxpix.errors import JaxpixError
-from jaxpix.synthesizer import FlowNet, SynthConfig, Synthesizer
+from jaxpix.synthesizer import FlowNet, SamplerGrid, SynthConfig, Synthesizer
 
 DEFAULT_CHECKPOINT = Path(__file__).parent / "assets" / "synth-default"
 
@@ -27,8 +27,9 @@ def _synth_config(meta: dict, directory) -> SynthConfig:
             size=int(meta["size"]),
             width_mult=float(meta["width_mult"]),
             name=str(meta.get("name", "custom")),
+            grid=meta.get("grid", SamplerGrid.PIXEL_CENTRES),
         )
-    except (KeyError, TypeError, ValueError):
+    except (KeyError, TypeError, ValueError, JaxpixError):
         raise JaxpixError(
             f"checkpoint in {str(directory)!r} has config {meta}, not a synthesizer's; "
             "give a directory written by `jaxpix train` or `export_synthesizer`"

@@ -26,6 +26,7 @@ authors' weights map one to one.
 from __future__ import annotations
 
 import dataclasses
+import enum
 import functools
 import math
 
@@ -40,15 +41,35 @@ from jaxpix.errors import JaxpixError
 _BASE = 16
 
 
+class SamplerGrid(enum.StrEnum):
+    """The grid the flow is added to. ``pixel_centres`` (jaxpix's, the shipped model's):
+    (2j + 1) / N - 1, the pixel centres in ``grid_sample``'s align_corners=False coordinates,
+    so zero flow is the exact identity (the untrained network copies its input, and the
+    control error of a copy is exactly zero). ``authors``: ``linspace(-1, 1, N)``, as the
+    authors' code builds it; under align_corners=False that grid reaches half a pixel past
+    the outer pixel centres, so zero flow is a zoom out by N / (N - 1) that reads zeros at
+    the border, and the network must learn to undo it."""
+
+    PIXEL_CENTRES = "pixel_centres"
+    AUTHORS = "authors"
+
+
 @dataclasses.dataclass(frozen=True)
 class SynthConfig:
-    """Static network settings: image ``size`` (a power of two, square) and ``width_mult``."""
+    """Static network settings: image ``size`` (a power of two, square), ``width_mult`` and
+    the sampler's identity ``grid``."""
 
     size: int = 64
     width_mult: float = 0.25
     name: str = "custom"
+    grid: SamplerGrid = SamplerGrid.PIXEL_CENTRES
 
     def __post_init__(self):
+        try:
+            object.__setattr__(self, "grid", SamplerGrid(self.grid))
+        except ValueError:
+            names = ", ".join(g.value for g in SamplerGrid)
+            raise JaxpixError(f"unknown sampler grid {self.grid!r}; use one of {names}") from None
         if self.size < 4 or self.size & (self.size - 1):
             raise JaxpixError(f"synthesizer size must be a power of two >= 4, got {self.size}")
         if not self.width_mult > 0:
@@ -335,17 +356,27 @@ def grid_sample(image: Float[Array, "H W C"], grid: Float[Array, "H2 W2 2"]):
     return out
 
 
-def identity_grid(height: int, width: int) -> Float[Array, "H W 2"]:
-    """Pixel centres in normalised coordinates (align_corners=False): (2j + 1) / W - 1."""
-    xs = (2.0 * jnp.arange(width) + 1.0) / width - 1.0
-    ys = (2.0 * jnp.arange(height) + 1.0) / height - 1.0
+def identity_grid(
+    height: int, width: int, grid: SamplerGrid = SamplerGrid.PIXEL_CENTRES
+) -> Float[Array, "H W 2"]:
+    """The sampler's base grid in normalised coordinates (``SamplerGrid``): pixel centres
+    (2j + 1) / W - 1, or the authors' ``linspace(-1, 1, W)``."""
+    if SamplerGrid(grid) is SamplerGrid.AUTHORS:
+        xs, ys = jnp.linspace(-1.0, 1.0, width), jnp.linspace(-1.0, 1.0, height)
+    else:
+        xs = (2.0 * jnp.arange(width) + 1.0) / width - 1.0
+        ys = (2.0 * jnp.arange(height) + 1.0) / height - 1.0
     gx, gy = jnp.meshgrid(xs, ys)
     return jnp.stack([gx, gy], axis=-1)
 
 
-def warp(image: Float[Array, "H W 3"], flow: Float[Array, "H W 2"]):
+def warp(
+    image: Float[Array, "H W 3"],
+    flow: Float[Array, "H W 2"],
+    grid: SamplerGrid = SamplerGrid.PIXEL_CENTRES,
+):
     """The synthesized view: ``image`` resampled at the identity grid plus ``flow``."""
-    return grid_sample(image, identity_grid(*image.shape[:2]) + flow)
+    return grid_sample(image, identity_grid(*image.shape[:2], grid) + flow)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -366,7 +397,8 @@ class Synthesizer:
         return FlowNet(self.config).apply(self.params, images, sbar)
 
     def batch(self, images: Float[Array, "N S S 3"], sbar: Float[Array, " N"]):
-        return jax.vmap(warp)(images, self.flow(images, sbar))
+        grid = self.config.grid
+        return jax.vmap(lambda i, f: warp(i, f, grid))(images, self.flow(images, sbar))
 
     def __call__(self, image: Float[Array, "S S 3"], sbar) -> Float[Array, "S S 3"]:
         sbar = jnp.reshape(jnp.asarray(sbar, image.dtype), (1,))

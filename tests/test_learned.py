@@ -189,7 +189,11 @@ def test_analyze_report_has_every_number_and_no_nan(tmp_path, exported):
     assert lemma["numerical"]["riccati_residual"] < 1e-6 and lemma["numerical"]["psd"]
     assert saved["theorem2"]["eps2_N"] >= 0 and saved["empirical"]["runs"] == 4
     assert report["comparison"] and (tmp_path / "a" / "report.md").stat().st_size > 500
-    for fig in ("assumptions.png", "uub.png"):
+    # the control-space section: both error images, the metric's numbers for this case
+    assert [c["kind"] for c in saved["control"]] == ["plain", "generalized"]
+    assert all(c["max_du_N"] >= c["rms_du_N"] >= 0 for c in saved["control"])
+    assert "Control quality" in (tmp_path / "a" / "report.md").read_text()
+    for fig in ("assumptions.png", "uub.png", "control_curve.png"):
         assert (tmp_path / "a" / fig).stat().st_size > 1000
 
 

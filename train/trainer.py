@@ -10,6 +10,7 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 import optax
 
 from jaxpix.synthesizer import FlowNet, SynthConfig, Synthesizer
@@ -28,6 +29,13 @@ def synthesize(config: SynthConfig, params, image, sbar):
 
 def l1_loss(config: SynthConfig, params, sbar, observation, reference):
     return jnp.mean(jnp.abs(synthesize(config, params, observation, sbar) - reference))
+
+
+def fresh_arrays(tree):
+    """Copies of a pytree's arrays on the default device with its default sharding: arrays
+    restored by orbax carry their own sharding, and a jitted step first called with them
+    compiles a second time when it meets its own outputs."""
+    return jax.tree_util.tree_map(lambda a: jnp.asarray(np.asarray(a)), tree)
 
 
 def init_state(config: SynthConfig, optimizer: optax.GradientTransformation, key) -> TrainState:

@@ -1,0 +1,212 @@
+"""Issue 13's ablation: synthesizers trained with different objectives, judged in images, in
+control space and in the closed loop.
+
+For each row (a name, a checkpoint, how it was trained and how long it took):
+
+* image quality: mean L1 and PSNR of ŷ̄ against the true view (``analysis.openloop``'s cases,
+  s̄ in {10, 15, 20, 25, 30} m, s from 5.5 to 40 m);
+* control space (``analysis.openloop.control_report``, s from 4 to 80 m): max and RMS |u - u*|
+  (N) over the held-out streets, the worst equilibrium errors with and without feedforward,
+  sign failures, ε2 at s̄ = 10 m over the analysed region;
+* the learned Fig. 9 (``analysis.fig9``, generalized error, both scenarios, its four cases):
+  the worst 95th percentile of |s_learned(t) - s_oracle(t)| at s̄ = 10 and 20 m, collisions.
+
+    python -m analysis.ablation -o docs/ablation NAME=DIR[:MINUTES[:NOTE]] ...
+
+writes ``ablation.json``, ``ablation.md`` and, per row, ``ROW/control.md`` and its figures. The
+oracle loops are run once and shared by every row.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+
+import jaxpix as jp
+from analysis import fig9, openloop
+from analysis.runs import json_ready
+from jaxpix.images import atomic_write
+
+SCENARIOS = ("seed", "road")
+
+
+def _fig9(out: Path, scenario: str, references, checkpoint, progress) -> dict:
+    """The Fig. 9 runs of one reference (generalized error); reused from ``out`` when it holds
+    them already (an interrupted ablation resumes)."""
+    if (out / "fig9.json").exists() and (out / "fig9_spacing.npz").exists():
+        rows = json.loads((out / "fig9.json").read_text())
+    else:
+        rows = fig9.run(
+            out,
+            scenario=fig9.SCENARIOS[scenario],
+            references=references,
+            controllers=("generalized",),
+            checkpoint=checkpoint,
+            progress=progress,
+        )
+    return {"rows": rows, "spacing": np.load(out / "fig9_spacing.npz")["spacing"]}
+
+
+def loop_columns(learned: dict, oracle: dict) -> dict:
+    """Worst p95 |s_learned - s_oracle| (m) per s̄, collisions and the worst final offset."""
+    out = {}
+    for sbar in (10.0, 20.0):
+        idx = [i for i, r in enumerate(learned["rows"]) if r["sbar_m"] == sbar]
+        p95 = [
+            float(np.percentile(np.abs(learned["spacing"][i] - oracle["spacing"][i]), 95))
+            for i in idx
+        ]
+        out[f"p95_vs_oracle_{sbar:g}_m"] = max(p95)
+        out[f"p95_vs_oracle_{sbar:g}_by_case_m"] = p95
+    out["collisions"] = sum(r["collided"] for r in learned["rows"])
+    return out
+
+
+def evaluate_row(name: str, checkpoint, out: Path, oracle: dict, *, quick=False, progress=True):
+    synth = jp.load_synthesizer(checkpoint)
+    row_dir = out / name
+    row_dir.mkdir(parents=True, exist_ok=True)
+    img_rows, _ = openloop.evaluate(
+        synth,
+        cases=openloop.default_cases(quick),
+        s_grid=np.arange(5.5, 40.0 + 1e-9, 2.0 if quick else 1.0),
+        progress=progress,
+    )
+    control = openloop.control_report(synth, row_dir, quick=quick, progress=progress)
+    held = [
+        r for r in control["rows"] if r["split"] == "held-out street" and r["kind"] == "generalized"
+    ]
+    held_col = [
+        r
+        for r in control["rows"]
+        if r["split"] == "held-out street and colour" and r["kind"] == "generalized"
+    ]
+    worst = lambda sel, k: float(max(np.inf if r[k] is None else r[k] for r in sel))  # noqa: E731
+    res = {
+        "name": name,
+        "checkpoint": str(checkpoint) if checkpoint else "shipped",
+        "l1": float(np.mean([r["l1"] for r in img_rows])),
+        "psnr_db": float(np.mean([r["psnr_db"] for r in img_rows])),
+        "max_du_heldout_N": worst(held, "max_du_N"),
+        "max_du_saturated_heldout_N": worst(held, "max_du_saturated_N"),
+        "rms_du_heldout_N": float(np.sqrt(np.mean([r["rms_du_N"] ** 2 for r in held]))),
+        "eq_ff_worst_heldout": worst(held, "eq_ff_rel_error"),
+        "eq_noff_worst_heldout": worst(held, "eq_noff_rel_error"),
+        "eq_ff_worst_heldout_colour": worst(held_col, "eq_ff_rel_error"),
+        "eq_noff_worst_heldout_colour": worst(held_col, "eq_noff_rel_error"),
+        "wrong_sign_cases": sum(
+            not r["sign_ok_where_oracle"] for r in control["rows"] if r["kind"] == "generalized"
+        ),
+        "eps2_s10_N": control["eps2_s10_N"],
+        "targets": control["targets"],
+    }
+    for sc in SCENARIOS:
+        learned = _fig9(row_dir / f"fig9_{sc}", sc, ("learned",), checkpoint, progress)
+        res[sc] = loop_columns(learned, oracle[sc])
+    return res
+
+
+COLUMNS = (
+    ("name", "row"),
+    ("minutes", "training (min)"),
+    ("l1", "L1"),
+    ("psnr_db", "PSNR (dB)"),
+    ("max_du_saturated_heldout_N", "max abs(u - u*), saturated (N)"),
+    ("rms_du_heldout_N", "RMS abs(u - u*) (N)"),
+    ("eq_ff_worst_heldout", "eq. error with ff"),
+    ("eq_noff_worst_heldout", "without ff"),
+    ("eq_ff_worst_heldout_colour", "with ff, held-out colour"),
+    ("eq_noff_worst_heldout_colour", "without ff, held-out colour"),
+    ("wrong_sign_cases", "wrong-sign cases"),
+    ("eps2_s10_N", "ε2 at s̄ = 10 (N)"),
+    ("seed.p95_vs_oracle_10_m", "Fig. 9 seed, p95 vs oracle, s̄ = 10 (m)"),
+    ("seed.p95_vs_oracle_20_m", "s̄ = 20 (m)"),
+    ("road.p95_vs_oracle_10_m", "Fig. 9 road, s̄ = 10 (m)"),
+    ("road.p95_vs_oracle_20_m", "s̄ = 20 (m)"),
+    ("collisions", "collisions"),
+)
+
+
+def _get(row, key):
+    if key == "collisions":
+        return sum(row[sc]["collisions"] for sc in SCENARIOS)
+    v = row
+    for part in key.split("."):
+        v = v.get(part) if isinstance(v, dict) else None
+    return v
+
+
+def markdown(rows) -> str:
+    def fmt(key, v):
+        if v is None:  # JSON keeps a missing root (inf) as null
+            return "no root" if key.startswith("eq_") else "–"
+        if isinstance(v, str):
+            return v
+        if key.startswith("eq_"):
+            return "no root" if not np.isfinite(v) else f"{100 * v:.1f} %"
+        if key == "l1":
+            return f"{v:.4f}"
+        return f"{v:.3g}" if abs(v) < 1000 else f"{v:.0f}"
+
+    lines = ["| " + " | ".join(h for _, h in COLUMNS) + " |", "|" + "---|" * len(COLUMNS)]
+    lines += ["| " + " | ".join(fmt(k, _get(r, k)) for k, _ in COLUMNS) + " |" for r in rows]
+    notes = [f"- **{r['name']}**: {r['note']}" for r in rows if r.get("note")]
+    return "\n".join(lines + [""] + notes) + "\n"
+
+
+def run(out_dir, specs, *, quick: bool = False, progress: bool = True) -> list[dict]:
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    oracle = {
+        sc: _fig9(out / f"oracle_fig9_{sc}", sc, ("oracle",), None, progress) for sc in SCENARIOS
+    }
+    done = {}
+    if (out / "ablation.json").exists():  # rows of an earlier invocation are kept
+        done = {r["name"]: r for r in json.loads((out / "ablation.json").read_text())}
+    rows = []
+    for name, checkpoint, minutes, note in specs:
+        if name in done and done[name]["checkpoint"] == (
+            str(checkpoint) if checkpoint else "shipped"
+        ):
+            rows.append({**done[name], "minutes": minutes, "note": note})
+            continue
+        row = evaluate_row(name, checkpoint, out, oracle, quick=quick, progress=progress)
+        rows.append({**row, "minutes": minutes, "note": note})
+        kept = [r for r in done.values() if r["name"] not in {x["name"] for x in rows}]
+        _write(out, rows + kept)  # an interrupted run loses no row
+    _write(out, rows)
+    return rows
+
+
+def _write(out: Path, rows) -> None:
+    text = json.dumps(json_ready(rows), indent=1)
+    atomic_write(out / "ablation.json", lambda t: Path(t).write_text(text))
+    atomic_write(out / "ablation.md", lambda t: Path(t).write_text(markdown(rows)))
+
+
+def parse_spec(spec: str):
+    """NAME=DIR[:MINUTES[:NOTE]]; DIR "shipped" is the packaged checkpoint."""
+    if "=" not in spec:
+        raise jp.JaxpixError(f"row {spec!r} is not NAME=DIR[:MINUTES[:NOTE]]")
+    name, rest = spec.split("=", 1)
+    parts = rest.split(":", 2)
+    ckpt = None if parts[0] == "shipped" else parts[0]
+    minutes = float(parts[1]) if len(parts) > 1 and parts[1] else None
+    return name, ckpt, minutes, parts[2] if len(parts) > 2 else ""
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("-o", "--output", default="ablation")
+    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("rows", nargs="+", help="NAME=DIR[:MINUTES[:NOTE]]")
+    args = ap.parse_args()
+    rows = run(args.output, [parse_spec(s) for s in args.rows], quick=args.quick)
+    print(markdown(rows))
+
+
+if __name__ == "__main__":
+    main()

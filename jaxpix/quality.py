@@ -1,0 +1,201 @@
+"""Control-space quality of a view synthesizer: what the loop consumes, not the image.
+
+The loop uses one number per frame, the force error ``u = force_max mean(K e)`` (N). For each
+case (street, leader colour, camera position) and desired spacing s̄, ``control_curves``
+renders the camera frame y(s) over a grid of spacings s and computes u(s) with the exact
+reference (u*, the oracle: ȳ and the rendered background y0) and with the learned one (û:
+ŷ̄ = I_Syn(s̄, y) and the learned background I_Syn(s0, y)), for the plain and the generalized
+error, in one jitted, vmapped program per case. ``control_metrics`` reduces a curve to:
+
+* ``max_du_N``, ``rms_du_N``: max and RMS of |û - u*| over the grid; the max is Theorem 2's ε2
+  over the grid (``epsilon2`` takes it over any region of x2 = s̄ - s); ``max_du_saturated_N``
+  the same after both forces are clipped to ±force_max, what the actuator can apply;
+* ``eq_ff_m``: the equilibrium spacing with feedforward, where û = 0 (the loop's steady
+  state when the feedforward holds the cruise force); ``eq_noff_m``: without feedforward,
+  where the pixel force alone holds cruise, -û = fbar2 = α2 v̄; both with the oracle's beside
+  them (a pure pixel controller needs a standing error: the oracle's own ``eq_noff``);
+* ``sign_ok``: whether û pushes the right way, û (s - s̄) < 0 (follower force -û accelerates
+  when too far), at every grid spacing at least ``margin`` m from s̄; ``wrong_sign_m``: the
+  spacings where it does not. At 64 x 64 the exact generalized curve itself wiggles through
+  zero a few metres past s̄ = 30 m (the car is two pixels wide there, and its coverage sums
+  are not monotone), so ``sign_ok_where_oracle`` judges only the spacings where the oracle's
+  sign is right, and ``oracle_sign_ok`` says whether it is.
+
+Sign convention as ``CarFollowing``: the follower's force is ``f2 = feedforward - u``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxpix.camera import Camera
+from jaxpix.control import PAPER_GAIN
+from jaxpix.dynamics import CarFollowing
+from jaxpix.errors import JaxpixError
+from jaxpix.renderer import draw_leader, render_background
+from jaxpix.scene import get_leader, get_street
+from jaxpix.stability import nearest_root
+from jaxpix.synthesizer import Synthesizer
+
+KINDS = ("plain", "generalized")
+
+
+@dataclasses.dataclass(frozen=True)
+class Case:
+    """One evaluation case: street and leader colour (names), camera position (m along the
+    street), and a label for the split it belongs to."""
+
+    street: str
+    colour: str
+    position: float = 0.0
+    split: str = ""
+
+
+@dataclasses.dataclass(frozen=True)
+class ControlCurves:
+    """u (N) per case (axis 0), s̄ (axis 1) and spacing (axis 2): ``star[kind]`` exact,
+    ``hat[kind]`` learned, for kind in ``KINDS``."""
+
+    cases: tuple
+    sbars: np.ndarray
+    s: np.ndarray
+    star: dict
+    hat: dict
+
+
+def _program(camera: Camera, gain, s0: float, force_max: float):
+    @jax.jit
+    def run(synth, street, leader, position, spacings, sbars):
+        bg = render_background(camera, street, position)
+        draw = jax.vmap(lambda s: draw_leader(camera, leader, s, bg)[0])
+        y, ybar = draw(spacings), draw(sbars)  # (S, H, W, 3), (B, H, W, 3)
+        y0_hat = synth.batch(y, jnp.full(y.shape[0], s0, y.dtype))
+
+        def per_sbar(sb, yb):
+            hat = synth.batch(y, jnp.full(y.shape[0], sb, y.dtype))
+            u = lambda e: force_max * jnp.mean(gain * e, axis=(1, 2, 3))  # noqa: E731
+            return {
+                "star_plain": u(yb - y),
+                "star_generalized": u(jnp.abs(y - bg) - jnp.abs(yb - bg)),
+                "hat_plain": u(hat - y),
+                "hat_generalized": u(jnp.abs(y - y0_hat) - jnp.abs(hat - y0_hat)),
+            }
+
+        return jax.lax.map(lambda a: per_sbar(*a), (sbars, ybar))
+
+    return run
+
+
+def control_curves(
+    synth: Synthesizer,
+    cases,
+    sbars=(10.0, 15.0, 20.0, 25.0, 30.0),
+    s_grid=None,
+    *,
+    gain: float = PAPER_GAIN,
+    s0: float = 40.0,
+    dynamics: CarFollowing | None = None,
+    progress: bool = False,
+) -> ControlCurves:
+    """The exact and learned control curves u(s) (N) for every case and s̄ (see the module
+    docstring). ``s_grid``: spacings (m), default 4 to 80 every 0.5 m; ``dynamics`` gives
+    force_max (default: the road plant)."""
+    from tqdm.auto import tqdm
+
+    cases = tuple(cases)
+    if not cases:
+        raise JaxpixError("control_curves needs at least one case")
+    s_grid = np.arange(4.0, 80.0 + 1e-9, 0.5) if s_grid is None else np.asarray(s_grid, float)
+    if s_grid.ndim != 1 or s_grid.size < 3 or not np.all(s_grid > 0):
+        raise JaxpixError("s_grid must be a 1-D grid of at least 3 positive spacings (metres)")
+    sbars = np.asarray(sbars, float)
+    camera = Camera(width=synth.config.size, height=synth.config.size)
+    dyn = CarFollowing() if dynamics is None else dynamics
+    run = _program(camera, gain, float(s0), float(dyn.force_max))
+    out = []
+    for case in tqdm(cases, desc="control curves", unit="case", disable=not progress):
+        res = run(synth, get_street(case.street), get_leader(case.colour), case.position,
+                  jnp.asarray(s_grid, jnp.float32), jnp.asarray(sbars, jnp.float32))  # fmt: skip
+        out.append({k: np.asarray(v, np.float64) for k, v in res.items()})
+    pick = lambda key: np.stack([o[key] for o in out])  # noqa: E731
+    return ControlCurves(
+        cases=cases,
+        sbars=sbars,
+        s=s_grid,
+        star={k: pick(f"star_{k}") for k in KINDS},
+        hat={k: pick(f"hat_{k}") for k in KINDS},
+    )
+
+
+def equilibria(s, u, sbar: float, fbar2: float, near_noff: float | None = None):
+    """(with feedforward, without): the spacing nearest s̄ where u = 0, and the one nearest
+    ``near_noff`` (default s̄) where -u = fbar2; None where the curve has no such root."""
+    s, u = np.asarray(s, float), np.asarray(u, float)
+    eq_ff = nearest_root(s, u, sbar)
+    eq_noff = nearest_root(s, u + fbar2, sbar if near_noff is None else near_noff)
+    return eq_ff, eq_noff
+
+
+def wrong_sign(s, u, sbar: float, margin: float = 1.0) -> np.ndarray:
+    """Spacings at least ``margin`` m from s̄ where u does not push toward s̄."""
+    s, u = np.asarray(s, float), np.asarray(u, float)
+    far = np.abs(s - sbar) >= margin
+    return s[far & ~(u * (s - sbar) < 0)]
+
+
+def epsilon2(curves: ControlCurves, kind: str, x2_range=None) -> float:
+    """ε2 = max |û - u*| (N) over every case and s̄, and over x2 = s̄ - s in ``x2_range``
+    (m; None: the whole grid)."""
+    if kind not in KINDS:
+        raise JaxpixError(f"unknown error kind {kind!r}; use one of {', '.join(KINDS)}")
+    du = np.abs(curves.hat[kind] - curves.star[kind])
+    if x2_range is not None:
+        x2 = curves.sbars[:, None] - curves.s[None, :]
+        sel = (x2 >= x2_range[0]) & (x2 <= x2_range[1])
+        if not sel.any():
+            raise JaxpixError(f"no grid spacing has x2 in {x2_range}; widen the range or grid")
+        du = np.where(sel[None], du, 0.0)
+    return float(du.max())
+
+
+def control_metrics(
+    curves: ControlCurves, *, dynamics: CarFollowing | None = None, margin: float = 1.0
+) -> list[dict]:
+    """One row per (case, s̄, kind) of the module docstring's metrics."""
+    dyn = CarFollowing() if dynamics is None else dynamics
+    fbar2 = float(dyn.alpha2 * dyn.vbar)
+    sat = lambda u: np.clip(u, -float(dyn.force_max), float(dyn.force_max))  # noqa: E731
+    rows = []
+    for i, case in enumerate(curves.cases):
+        for j, sbar in enumerate(curves.sbars):
+            for kind in KINDS:
+                star, hat = curves.star[kind][i, j], curves.hat[kind][i, j]
+                du = hat - star
+                o_ff, o_noff = equilibria(curves.s, star, sbar, fbar2)
+                h_ff, h_noff = equilibria(curves.s, hat, sbar, fbar2, near_noff=o_noff)
+                bad = wrong_sign(curves.s, hat, sbar, margin)
+                bad_star = wrong_sign(curves.s, star, sbar, margin)
+                rel = lambda a, b: None if a is None or b is None else abs(a - b) / b  # noqa: E731
+                rows.append({
+                    **dataclasses.asdict(case),
+                    "sbar_m": float(sbar),
+                    "kind": kind,
+                    "max_du_N": float(np.abs(du).max()),
+                    "rms_du_N": float(np.sqrt(np.mean(du**2))),
+                    "max_du_saturated_N": float(np.abs(sat(hat) - sat(star)).max()),
+                    "eq_ff_m": h_ff,
+                    "eq_ff_oracle_m": o_ff,
+                    "eq_noff_m": h_noff,
+                    "eq_noff_oracle_m": o_noff,
+                    "eq_ff_rel_error": rel(h_ff, float(sbar)),
+                    "eq_noff_rel_error": rel(h_noff, o_noff),
+                    "sign_ok": bool(bad.size == 0),
+                    "wrong_sign_m": [float(v) for v in bad[:20]],
+                    "sign_ok_where_oracle": bool(np.setdiff1d(bad, bad_star).size == 0),
+                    "oracle_sign_ok": bool(bad_star.size == 0),
+                })  # fmt: skip
+    return rows

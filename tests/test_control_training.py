@@ -1,0 +1,340 @@
+"""Issue 13: the control-space metric, the control-aware objective, the rendered batches,
+the sampler's grids and the resumable training stages."""
+
+import dataclasses
+import json
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+import pytest
+
+import jaxpix as jp
+from jaxpix.checkpoints import save_checkpoint
+from jaxpix.dataset import StreamConfig, sample_views
+from jaxpix.quality import Case, ControlCurves, control_curves, control_metrics, epsilon2
+from jaxpix.synthesizer import FlowNet, SamplerGrid, SynthConfig, Synthesizer, grid_sample, warp
+from train.finetune import finetune, run_stage
+from train.objectives import LossConfig, Penalty, control_errors, loss_terms
+from train.trainer import TrainState
+
+TINY = SynthConfig(size=16, width_mult=0.25, name="tiny")
+STREAM = StreamConfig(extra_streets=2, size=16)
+
+
+def _random_synth(seed=0, zero_head=False):
+    x = jnp.zeros((1, 16, 16, 3))
+    params = FlowNet(TINY, zero_head=zero_head).init(jax.random.key(seed), x, jnp.zeros((1,)))
+    # a random flow of a few pixels, so the warp is not the identity
+    params = jax.tree_util.tree_map(lambda a: a, params)
+    return Synthesizer(TINY, params)
+
+
+@pytest.fixture(scope="module")
+def views():
+    return jax.jit(lambda k: sample_views(k, STREAM, STREAM.street_pool(), 6))(jax.random.key(3))
+
+
+# -- the rendered batches --------------------------------------------------------------------
+
+
+def test_sampled_views_are_the_renders_they_claim(views):
+    assert views.y.shape == (6, 16, 16, 3)
+    lo, hi = STREAM.s_range
+    assert np.all((views.spacing >= lo) & (views.spacing <= hi))
+    assert np.all((views.sbar >= STREAM.sbar_range[0]) & (views.sbar <= STREAM.sbar_range[1]))
+    assert np.all((views.y >= 0) & (views.y <= 1))
+    # one sample re-rendered by hand: its frame, reference and background differ only where
+    # the car is, and the car at the nearer spacing covers more pixels
+    near = np.abs(np.asarray(views.y) - np.asarray(views.y0)).sum(axis=(1, 2, 3))
+    ref = np.abs(np.asarray(views.ybar) - np.asarray(views.y0)).sum(axis=(1, 2, 3))
+    closer = np.asarray(views.spacing) < np.asarray(views.sbar) - 2
+    assert np.all(near[closer] > ref[closer])
+    # deterministic in the key
+    again = jax.jit(lambda k: sample_views(k, STREAM, STREAM.street_pool(), 6))(jax.random.key(3))
+    np.testing.assert_array_equal(again.y, views.y)
+
+
+def test_random_colours_never_come_near_the_held_out_ones():
+    from jaxpix.dataset import sample_colours
+
+    c = np.asarray(sample_colours(jax.random.key(0), StreamConfig(p_train_colour=0.0), 4000))
+    sat = (c.max(1) - c.min(1)) / np.maximum(c.max(1), 1e-9)
+    assert sat.min() >= 0.35 - 1e-5 and c.max(1).min() >= 0.2 - 1e-5
+    for name in ("white", "black"):
+        ref = np.asarray(jp.LEADER_COLOURS[name])
+        assert np.linalg.norm(c - ref, axis=1).min() > 0.1
+
+
+def test_near_fraction_draws_spacings_around_sbar():
+    cfg = dataclasses.replace(STREAM, near_fraction=1.0, near_width=2.0)
+    v = jax.jit(lambda k: sample_views(k, cfg, cfg.street_pool(), 16))(jax.random.key(1))
+    d = np.abs(np.asarray(v.spacing) - np.asarray(v.sbar))
+    assert d.max() <= 2.0 + 1e-5
+
+
+# -- the objective ---------------------------------------------------------------------------
+
+
+def _plain_control_errors(gain, y, hat, y0_hat, ybar, y0, clip=None):
+    """Per sample, with numpy loops over the pixels."""
+    c = (lambda u: u) if clip is None else (lambda u: min(max(u, -clip), clip))
+    out_p, out_g = [], []
+    for n in range(y.shape[0]):
+        sp = sg_hat = sg = 0.0
+        sp_star = 0.0
+        count = y[n].size
+        for idx in np.ndindex(y[n].shape):
+            sp += hat[n][idx] - y[n][idx]
+            sp_star += ybar[n][idx] - y[n][idx]
+            sg_hat += abs(y[n][idx] - y0_hat[n][idx]) - abs(hat[n][idx] - y0_hat[n][idx])
+            sg += abs(y[n][idx] - y0[n][idx]) - abs(ybar[n][idx] - y0[n][idx])
+        out_p.append(c(gain * sp / count) - c(gain * sp_star / count))
+        out_g.append(c(gain * sg_hat / count) - c(gain * sg / count))
+    return np.array(out_p), np.array(out_g)
+
+
+@pytest.mark.parametrize("clip", [None, 0.5])
+def test_control_errors_match_a_plain_loop(clip):
+    rng = np.random.default_rng(0)
+    y, hat, y0h, yb, y0 = (rng.uniform(0, 1, (2, 4, 5, 3)).astype(np.float32) for _ in range(5))
+    got = control_errors(7.0, y, hat, y0h, yb, y0, clip)
+    want = _plain_control_errors(7.0, *(a.astype(np.float64) for a in (y, hat, y0h, yb, y0)),
+                                 clip=clip)  # fmt: skip
+    for g, w in zip(got, want, strict=True):
+        np.testing.assert_allclose(g, w, rtol=1e-4, atol=1e-5)
+
+
+def test_control_loss_value_and_gradient_against_a_plain_reference(views):
+    synth = _random_synth()
+    cfg = LossConfig(control=0.3, gain=50.0, penalty=Penalty.HUBER, huber_delta=0.05)
+
+    def plain(params):
+        s = Synthesizer(TINY, params)
+        hat = s.batch(views.y, views.sbar)
+        y0h = s.batch(views.y, jnp.full_like(views.sbar, cfg.s0))
+        dp = cfg.gain * jnp.mean(hat - views.ybar, axis=(1, 2, 3))
+        e_hat = jnp.abs(views.y - y0h) - jnp.abs(hat - y0h)
+        e_star = jnp.abs(views.y - views.y0) - jnp.abs(views.ybar - views.y0)
+        dg = cfg.gain * jnp.mean(e_hat - e_star, axis=(1, 2, 3))
+        d = cfg.huber_delta
+        rho = lambda x: jnp.where(jnp.abs(x) <= d, 0.5 * x**2 / d, jnp.abs(x) - 0.5 * d)  # noqa: E731
+        return jnp.mean(jnp.abs(hat - views.ybar)) + cfg.control * 0.5 * jnp.mean(rho(dp) + rho(dg))
+
+    f = lambda p: loss_terms(Synthesizer(TINY, p), views, cfg)["loss"]  # noqa: E731
+    np.testing.assert_allclose(f(synth.params), plain(synth.params), rtol=1e-5)
+    g, g_ref = jax.grad(f)(synth.params), jax.grad(plain)(synth.params)
+    for a, b in zip(jax.tree.leaves(g), jax.tree.leaves(g_ref), strict=True):
+        np.testing.assert_allclose(a, b, rtol=1e-3, atol=1e-7)
+    # and the gradient is the loss's: a step against it lowers the loss
+    step = jax.tree_util.tree_map(lambda p, d: p - 1e-3 * d, synth.params, g)
+    assert f(step) < f(synth.params)
+
+
+def test_background_term_is_the_l1_of_the_learned_background(views):
+    synth = _random_synth(1)
+    t = loss_terms(synth, views, LossConfig(control=0.0, background=2.0))
+    y0h = synth.batch(views.y, jnp.full_like(views.sbar, 40.0))
+    want = np.mean(np.abs(np.asarray(y0h) - np.asarray(views.y0)))
+    np.testing.assert_allclose(t["background"], want, rtol=1e-5)
+    np.testing.assert_allclose(t["loss"], t["l1"] + 2.0 * want, rtol=1e-5)
+
+
+def test_paper_objective_is_the_l1_alone(views):
+    synth = _random_synth()
+    t = loss_terms(synth, views, LossConfig(control=0.0))
+    hat = synth.batch(views.y, views.sbar)
+    np.testing.assert_allclose(t["loss"], np.mean(np.abs(hat - views.ybar)), rtol=1e-6)
+    with pytest.raises(jp.JaxpixError, match="control and background weights"):
+        LossConfig(control=-1.0)
+    with pytest.raises(jp.JaxpixError, match="control and background weights"):
+        LossConfig(background=float("nan"))
+    with pytest.raises(jp.JaxpixError, match="penalty"):
+        LossConfig(penalty="huber")
+
+
+# -- the control-space metric ----------------------------------------------------------------
+
+
+def test_oracle_against_itself_scores_zero():
+    s = np.linspace(4.0, 40.0, 73)
+    star = -80.0 * (s - 12.0)[None, None]  # pushes toward s̄ = 12 m, crosses -fbar2 at 22 m
+    curves = ControlCurves((Case("downtown", "red"),), np.array([12.0]), s,
+                           {"plain": star, "generalized": star},
+                           {"plain": star.copy(), "generalized": star.copy()})  # fmt: skip
+    dyn = jp.CarFollowing()  # fbar2 = 800 N
+    for r in control_metrics(curves, dynamics=dyn):
+        assert r["max_du_N"] == 0 and r["rms_du_N"] == 0
+        assert r["eq_ff_m"] == pytest.approx(12.0) and r["eq_ff_rel_error"] == pytest.approx(0)
+        assert r["eq_noff_oracle_m"] == pytest.approx(12.0 + 800.0 / 80.0)
+        assert r["eq_noff_rel_error"] == pytest.approx(0.0)
+        assert r["sign_ok"] and r["oracle_sign_ok"] and r["sign_ok_where_oracle"]
+    assert epsilon2(curves, "generalized") == 0.0
+
+
+def test_a_synthesizer_that_copies_its_input_has_the_known_curve():
+    # zero flow on the pixel-centre grid copies the frame: ŷ̄ = y and ŷ0 = y, so û = 0 for
+    # both error images, and |û - u*| = |u*|
+    synth = _random_synth(zero_head=True)
+    cases = (Case("downtown", "red"), Case("dusk", "white", 50.0))
+    s = np.linspace(5.0, 30.0, 11)
+    curves = control_curves(synth, cases, (10.0, 20.0), s)
+    for kind in ("plain", "generalized"):
+        np.testing.assert_allclose(curves.hat[kind], 0.0, atol=1e-3)
+    rows = control_metrics(curves)
+    for r in rows:
+        i = [c.street for c in cases].index(r["street"])
+        j = [10.0, 20.0].index(r["sbar_m"])
+        star = curves.star[r["kind"]][i, j]
+        assert r["max_du_N"] == pytest.approx(np.abs(star).max(), rel=1e-4, abs=1e-2)
+        assert r["eq_noff_m"] is None  # 0 + fbar2 never crosses zero
+        assert not r["sign_ok"]
+    # the exact curve is the oracle loop's own force: u* at s̄ is 0
+    at = np.searchsorted(s, 10.0)
+    np.testing.assert_allclose(curves.star["generalized"][:, 0, at], 0.0, atol=1e-3)
+    np.testing.assert_allclose(curves.star["plain"][:, 0, at], 0.0, atol=1e-3)
+
+
+# -- the sampler's identity grid -------------------------------------------------------------
+
+
+def test_authors_grid_is_linspace_and_samples_as_pytorch_would():
+    g = np.asarray(jp.synthesizer.identity_grid(4, 6, SamplerGrid.AUTHORS))
+    np.testing.assert_allclose(g[0, :, 0], np.linspace(-1, 1, 6), atol=1e-7)
+    np.testing.assert_allclose(g[:, 0, 1], np.linspace(-1, 1, 4), atol=1e-7)
+    rng = np.random.default_rng(1)
+    image = rng.uniform(0, 1, (4, 6, 3)).astype(np.float32)
+    out = np.asarray(warp(image, np.zeros((4, 6, 2), np.float32), SamplerGrid.AUTHORS))
+    # zero flow on the authors' grid is no identity: each output pixel reads the input at
+    # ((g + 1) N - 1) / 2, bilinearly, zero outside
+    for i in range(4):
+        for j in range(6):
+            x = ((np.linspace(-1, 1, 6)[j] + 1) * 6 - 1) / 2
+            yy = ((np.linspace(-1, 1, 4)[i] + 1) * 4 - 1) / 2
+            acc = np.zeros(3)
+            for dy in (0, 1):
+                for dx in (0, 1):
+                    xi, yi = int(np.floor(x)) + dx, int(np.floor(yy)) + dy
+                    wgt = (1 - abs(x - xi)) * (1 - abs(yy - yi))
+                    if 0 <= xi < 6 and 0 <= yi < 4:
+                        acc += wgt * image[yi, xi]
+            np.testing.assert_allclose(out[i, j], acc, atol=1e-5)
+    assert not np.allclose(out, image, atol=1e-3)
+    np.testing.assert_allclose(warp(image, np.zeros((4, 6, 2), np.float32)), image, atol=1e-6)
+    # the network config carries the choice, and a bad name is refused
+    cfg = SynthConfig(size=16, grid="authors")
+    assert cfg.grid is SamplerGrid.AUTHORS
+    flow = jnp.zeros((1, 16, 16, 2))
+    img = jnp.asarray(rng.uniform(0, 1, (1, 16, 16, 3)), jnp.float32)
+    np.testing.assert_allclose(
+        jax.vmap(lambda i, f: warp(i, f, cfg.grid))(img, flow)[0],
+        grid_sample(img[0], jp.synthesizer.identity_grid(16, 16, "authors")),
+    )
+    with pytest.raises(jp.JaxpixError, match="sampler grid"):
+        SynthConfig(grid="corners")
+
+
+# -- resumable training stages ---------------------------------------------------------------
+
+
+class _Crash(Exception):
+    pass
+
+
+def _without_time(lines):
+    return [{k: v for k, v in json.loads(x).items() if k != "seconds"} for x in lines]
+
+
+def test_run_stage_resumes_after_a_crash_as_if_uninterrupted(tmp_path):
+    opt = optax.adam(0.1)
+
+    def make(crash_at=None):
+        @jax.jit
+        def step_jit(state, key):
+            g = jax.grad(lambda p: jnp.sum((p["w"] - jax.random.normal(key, (3,))) ** 2))(
+                state.params
+            )
+            upd, opt_state = opt.update(g, state.opt_state, state.params)
+            return TrainState(optax.apply_updates(state.params, upd), opt_state,
+                              state.step + 1), {"loss": jnp.sum(g["w"] ** 2)}  # fmt: skip
+
+        def step(state, key):
+            if crash_at is not None and int(state.step) == crash_at:
+                raise _Crash
+            return step_jit(state, key)
+
+        return step
+
+    p0 = {"w": jnp.zeros(3)}
+    state0 = TrainState(p0, opt.init(p0), jnp.asarray(0, jnp.int32))
+    ev = lambda p: {"w0": p["w"][0]}  # noqa: E731
+    kw = dict(steps=6, seed=3, eval_every=2, checkpoint_every=2, desc="t", progress=False)
+    run_stage(tmp_path / "a", {"k": 1}, state0, make(), ev, **kw)
+    with pytest.raises(_Crash):
+        run_stage(tmp_path / "b", {"k": 1}, state0, make(crash_at=5), ev, **kw)
+    res = run_stage(tmp_path / "b", {"k": 1}, state0, make(), ev, **kw)
+    assert res["resumed_from"] == 4
+    la = (tmp_path / "a" / "log.jsonl").read_text().splitlines()
+    lb = (tmp_path / "b" / "log.jsonl").read_text().splitlines()
+    assert _without_time(la) == _without_time(lb)
+    with pytest.raises(jp.JaxpixError, match="settings"):
+        run_stage(tmp_path / "b", {"k": 2}, state0, make(), ev, **kw)
+
+
+def test_finetune_resumes_after_a_crash_bit_identical(tmp_path, monkeypatch):
+    import train.finetune as ft
+
+    init = tmp_path / "init"
+    save_checkpoint(init, 0, _random_synth(2).params,
+                    {"size": 16, "width_mult": 0.25, "name": "tiny", "kind": "params"})  # fmt: skip
+    kw = dict(init=init, steps=3, batch=2, stream=STREAM, eval_every=1, checkpoint_every=1,
+              loss=LossConfig(penalty=Penalty.HUBER), progress=False)  # fmt: skip
+    finetune(tmp_path / "a", **kw)
+    real = ft.make_step
+
+    def crashing(*a, **k):
+        step = real(*a, **k)
+
+        def f(state, key):
+            if int(state.step) == 2:
+                raise _Crash
+            return step(state, key)
+
+        return f
+
+    monkeypatch.setattr(ft, "make_step", crashing)
+    with pytest.raises(_Crash):
+        finetune(tmp_path / "b", **kw)
+    monkeypatch.setattr(ft, "make_step", real)
+    assert finetune(tmp_path / "b", **kw)["resumed_from"] == 2
+    a, b = jp.load_synthesizer(tmp_path / "a"), jp.load_synthesizer(tmp_path / "b")
+    for x, y in zip(jax.tree.leaves(a.params), jax.tree.leaves(b.params), strict=True):
+        np.testing.assert_array_equal(x, y)
+    with pytest.raises(jp.JaxpixError, match="learning rate"):
+        finetune(tmp_path / "c", **{**kw, "lr": float("nan")})
+    assert not (tmp_path / "c").exists()
+
+
+def test_closed_loop_cost_gradient_matches_finite_differences():
+    from train.closedloop import LoopConfig, loop_cost, sample_episodes
+
+    loop = LoopConfig(episodes=2, duration=0.5, fps=10.0, s0_range=(8.0, 14.0))
+    sim = jp.SimConfig(duration=loop.duration, fps=loop.fps)
+    episodes = sample_episodes(jax.random.key(5), STREAM, STREAM.street_pool(), loop)
+    cam = jp.Camera(width=16, height=16)
+    synth = _random_synth(4)
+
+    @jax.jit
+    def cost(params):
+        t = loop_cost(Synthesizer(TINY, params), cam, episodes, loop, sim)
+        return t["spacing"] + t["force"]
+
+    g = jax.jit(jax.grad(cost))(synth.params)
+    norm = float(jnp.sqrt(sum(jnp.sum(a**2) for a in jax.tree.leaves(g))))
+    assert np.isfinite(norm) and norm > 0
+    d = jax.tree_util.tree_map(lambda a: a / norm, g)
+    eps = 1e-2
+    shift = lambda s: jax.tree_util.tree_map(lambda p, v: p + s * v, synth.params, d)  # noqa: E731
+    fd = (float(cost(shift(eps))) - float(cost(shift(-eps)))) / (2 * eps)
+    assert fd == pytest.approx(norm, rel=0.05)

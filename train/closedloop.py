@@ -1,0 +1,212 @@
+"""Fine-tuning the synthesizer through the closed loop: the design's one graph, renderer ->
+synthesizer -> pixel controller -> car-following ODE, differentiated in the synthesizer's
+parameters.
+
+Each step draws a batch of episodes (a training-style street, a leader colour, s̄, a start
+with both cars at rest, a camera position; half on the seed plant, half on the road plant),
+runs the learned loop and the oracle loop (exact reference, no gradient) side by side with
+the paper's gain and no feedforward, and descends
+
+    cost = mean_t ((s_learned - s_oracle) / s̄)^2 + w_u mean_t ((u_learned - u_oracle) / F)^2
+           + w_anchor * (control-aware image loss on a rendered batch)
+
+so the learned loop learns to follow the exact one, the quantity the Fig. 9 targets measure.
+The anchor keeps the images from drifting where the episodes do not look. Resumable as
+``train.finetune`` (the same stage loop).
+
+    python -m train.closedloop -o runs/loop --init DIR --steps 40
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import optax
+
+from jaxpix.camera import Camera
+from jaxpix.closedloop import SimConfig, simulate
+from jaxpix.control import PAPER_GAIN, LearnedReference, OracleReference, PixelController, Scene
+from jaxpix.dataset import StreamConfig, sample_colours, sample_views
+from jaxpix.dynamics import InitialState, Plant, plant
+from jaxpix.errors import JaxpixError
+from jaxpix.pretrained import DEFAULT_CHECKPOINT, export_synthesizer, load_synthesizer
+from jaxpix.scene import HELDOUT_STREETS, Leader, stack
+from jaxpix.synthesizer import Synthesizer
+from train.finetune import run_stage
+from train.objectives import LossConfig, loss_terms
+from train.trainer import TrainState, fresh_arrays
+
+
+@dataclasses.dataclass(frozen=True)
+class LoopConfig:
+    """Episodes of one step (static): ``episodes`` runs of ``duration`` s at ``fps``; starts
+    at rest ``s0_range`` m apart; s̄ uniform in ``sbar_range`` m; ``kind`` the error image.
+    ``u_weight`` and ``anchor`` weigh the cost's terms; ``anchor_batch`` images per step."""
+
+    episodes: int = 8
+    duration: float = 15.0
+    fps: float = 10.0
+    s0_range: tuple = (6.0, 40.0)
+    sbar_range: tuple = (10.0, 30.0)
+    kind: str = "generalized"
+    u_weight: float = 1.0
+    anchor: float = 1.0
+    anchor_batch: int = 16
+
+    def __post_init__(self):
+        if self.episodes < 2 or self.episodes % 2:
+            raise JaxpixError(f"episodes must be an even number >= 2, got {self.episodes}")
+        if not 0 < self.s0_range[0] <= self.s0_range[1]:
+            raise JaxpixError(f"s0_range must be positive metres, got {self.s0_range}")
+
+
+def sample_episodes(key, stream: StreamConfig, pool, loop: LoopConfig):
+    """(leaders, streets, dynamics, initial states) of ``loop.episodes`` random episodes."""
+    n = loop.episodes
+    k = jax.random.split(key, 5)
+    n_pool = jax.tree_util.tree_leaves(pool)[0].shape[0]
+    idx = jax.random.randint(k[0], (n,), 0, n_pool)
+    streets = jax.tree_util.tree_map(lambda a: a[idx], pool)
+    base = jax.tree_util.tree_map(lambda a: jnp.broadcast_to(a, (n, *jnp.shape(a))), Leader())
+    leaders = base.replace(colour=sample_colours(k[1], stream, n))
+    sbar = jax.random.uniform(k[2], (n,), minval=loop.sbar_range[0], maxval=loop.sbar_range[1])
+    plants = stack([plant(Plant.SEED), plant(Plant.ROAD)])
+    which = jnp.arange(n) % 2
+    dyns = jax.tree_util.tree_map(lambda a: a[which], plants).replace(sbar=sbar)
+    s0 = jax.random.uniform(k[3], (n,), minval=loop.s0_range[0], maxval=loop.s0_range[1])
+    position = jax.random.uniform(k[4], (n,), minval=0.0, maxval=500.0)
+    zero = jnp.zeros(n)
+    return leaders, streets, dyns, InitialState(s0, zero, zero, position)
+
+
+def loop_cost(synth: Synthesizer, camera: Camera, episodes, loop: LoopConfig, sim: SimConfig):
+    """The closed-loop terms ``{"spacing", "force"}`` averaged over ``episodes``."""
+    ctrl = PixelController(PAPER_GAIN, loop.kind)
+    learned = LearnedReference(synth, background="synth")
+
+    def one(leader, street, dyn, init):
+        scene = Scene(camera, street, leader)
+        tl = simulate(scene, dyn, ctrl, init, reference=learned, config=sim)
+        to = jax.lax.stop_gradient(
+            simulate(scene, dyn, ctrl, init, reference=OracleReference(), config=sim)
+        )
+        ds = jnp.mean(((tl.spacing - to.spacing) / dyn.sbar) ** 2)
+        du = jnp.mean(((tl.u - to.u) / dyn.force_max) ** 2)
+        return ds, du
+
+    ds, du = jax.vmap(one)(*episodes)
+    return {"spacing": jnp.mean(ds), "force": jnp.mean(du)}
+
+
+def make_step(config, optimizer, stream, pool, loop: LoopConfig, sim: SimConfig, anchor_loss):
+    camera = Camera(width=config.size, height=config.size)
+
+    def step(state: TrainState, key):
+        k_ep, k_img = jax.random.split(key)
+        episodes = sample_episodes(k_ep, stream, pool, loop)
+        views = sample_views(k_img, stream, pool, loop.anchor_batch)
+
+        def f(params):
+            synth = Synthesizer(config, params)
+            terms = loop_cost(synth, camera, episodes, loop, sim)
+            img = loss_terms(synth, views, anchor_loss)["loss"]
+            loss = terms["spacing"] + loop.u_weight * terms["force"] + loop.anchor * img
+            return loss, {**terms, "anchor": img, "loss": loss}
+
+        (_, terms), grads = jax.value_and_grad(f, has_aux=True)(state.params)
+        updates, opt_state = optimizer.update(grads, state.opt_state, state.params)
+        params = optax.apply_updates(state.params, updates)
+        return TrainState(params, opt_state, state.step + 1), terms
+
+    return jax.jit(step, donate_argnums=0)
+
+
+def make_eval(config, stream, loop: LoopConfig, sim: SimConfig, key):
+    """The closed-loop terms on one fixed set of held-out-street episodes."""
+    held = dataclasses.replace(stream, streets=HELDOUT_STREETS, extra_streets=0)
+    episodes = sample_episodes(key, held, held.street_pool(), loop)
+    camera = Camera(width=config.size, height=config.size)
+    return jax.jit(lambda p: loop_cost(Synthesizer(config, p), camera, episodes, loop, sim))
+
+
+def finetune_loop(
+    out_dir,
+    *,
+    init=None,
+    steps: int = 40,
+    lr: float = 3e-5,
+    loop: LoopConfig | None = None,
+    stream: StreamConfig | None = None,
+    seed: int = 0,
+    eval_every: int = 10,
+    checkpoint_every: int = 5,
+    progress: bool = True,
+) -> dict:
+    """Fine-tune the synthesizer in ``init`` (default: the shipped one) through the closed
+    loop to ``steps`` Adam steps (gradients clipped to norm 1), resuming from ``out_dir``."""
+    for name, v in (("steps", steps), ("eval_every", eval_every),
+                    ("checkpoint_every", checkpoint_every)):  # fmt: skip
+        if int(v) < 1:
+            raise JaxpixError(f"{name} must be >= 1, got {v!r}")
+    if not (lr > 0 and jnp.isfinite(lr)):
+        raise JaxpixError(f"learning rate must be a finite number > 0, got {lr!r}")
+    loop = LoopConfig() if loop is None else loop
+    start = load_synthesizer(Path(DEFAULT_CHECKPOINT if init is None else init))
+    cfg = start.config
+    stream = StreamConfig(size=cfg.size) if stream is None else stream
+    sim = SimConfig(duration=loop.duration, fps=loop.fps)
+    meta = {
+        **dataclasses.asdict(cfg),
+        "kind": "closedloop",
+        "init": str(init or "shipped"),
+        "loop": json.loads(json.dumps(dataclasses.asdict(loop))),
+        "stream": json.loads(json.dumps(dataclasses.asdict(stream))),
+        "lr": float(lr),
+        "seed": int(seed),
+    }
+    opt = optax.chain(optax.clip_by_global_norm(1.0), optax.adam(lr))
+    params = fresh_arrays(start.params)
+    state = TrainState(params, opt.init(params), jnp.asarray(0, jnp.int32))
+    pool = stream.street_pool()
+    step_fn = make_step(cfg, opt, stream, pool, loop, sim, LossConfig())
+    eval_fn = make_eval(cfg, stream, loop, sim, jax.random.key(20_000 + seed))
+    return run_stage(
+        out_dir, meta, state, step_fn, eval_fn, steps=steps, seed=seed, eval_every=eval_every,
+        checkpoint_every=checkpoint_every, desc="closed-loop finetune", progress=progress,
+    )  # fmt: skip
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("-o", "--output", required=True)
+    ap.add_argument("--init", help="synthesizer to start from (default: the shipped one)")
+    ap.add_argument("--steps", type=int, default=40)
+    ap.add_argument("--lr", type=float, default=3e-5)
+    ap.add_argument("--episodes", type=int, default=8)
+    ap.add_argument("--duration", type=float, default=15.0)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--export", help="also write the params-only checkpoint here")
+    args = ap.parse_args(argv)
+    try:
+        res = finetune_loop(
+            args.output, init=args.init, steps=args.steps, lr=args.lr, seed=args.seed,
+            loop=LoopConfig(episodes=args.episodes, duration=args.duration),
+        )  # fmt: skip
+        if args.export:
+            command = "python -m train.closedloop " + " ".join(argv or sys.argv[1:])
+            export_synthesizer(args.output, args.export, data={"command": command, **res})
+    except JaxpixError as e:
+        print(f"train.closedloop: error: {e}", file=sys.stderr)
+        return 2
+    print(json.dumps(res))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,247 @@
+"""Training the synthesizer on freshly rendered batches, with the paper's or the
+control-aware objective (``train.objectives``), starting from a trained checkpoint.
+
+Every step renders its own batch inside the jitted update (renderer -> synthesizer -> loss ->
+Adam in one graph): random training-style streets, leader colours, camera positions,
+spacings out to 80 m and s̄ in [8, 32] m (``jaxpix.dataset.StreamConfig``). The batch of
+step k is drawn from ``fold_in(key(seed), k)``, so a run killed and started again on the same
+directory resumes from its newest checkpoint and continues exactly as an uninterrupted run.
+
+    python -m train.finetune -o runs/control --steps 3000 [--control 0.1] [--init DIR]
+
+writes orbax checkpoints (parameters, optimizer state, step, settings) and ``log.jsonl``
+(step, train loss terms, held-out loss terms); ``--export DIR`` writes the params-only
+checkpoint that ``jaxpix.load_synthesizer`` loads.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import functools
+import json
+import math
+import sys
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import optax
+from tqdm.auto import tqdm
+
+from jaxpix.checkpoints import latest_step, restore_checkpoint, save_checkpoint
+from jaxpix.dataset import StreamConfig, sample_views
+from jaxpix.errors import JaxpixError
+from jaxpix.images import atomic_write
+from jaxpix.pretrained import (
+    DEFAULT_CHECKPOINT,
+    checkpoint_info,
+    export_synthesizer,
+    load_synthesizer,
+)
+from jaxpix.scene import HELDOUT_STREETS
+from jaxpix.synthesizer import Synthesizer
+from train.objectives import LossConfig, Penalty, loss_terms
+from train.trainer import TrainState, fresh_arrays
+
+EVAL_BATCH = 64
+
+
+def optimizer(lr: float, steps: int) -> optax.GradientTransformation:
+    """Adam with a cosine decay from ``lr`` to lr / 20 at ``steps``."""
+    return optax.adam(optax.cosine_decay_schedule(lr, steps, alpha=0.05))
+
+
+@functools.lru_cache(maxsize=4)
+def make_step(config, stream: StreamConfig, loss: LossConfig, batch: int, lr: float, steps: int):
+    """``step(state, key) -> (state, terms)``, jitted: render a batch, update. Cached on its
+    (hashable) settings, so a resumed run in the same process reuses the compilation."""
+    opt = optimizer(lr, steps)
+    pool = stream.street_pool()
+
+    def step(state: TrainState, key):
+        views = sample_views(key, stream, pool, batch)
+
+        def f(params):
+            terms = loss_terms(Synthesizer(config, params), views, loss)
+            return terms["loss"], terms
+
+        (_, terms), grads = jax.value_and_grad(f, has_aux=True)(state.params)
+        updates, opt_state = opt.update(grads, state.opt_state, state.params)
+        params = optax.apply_updates(state.params, updates)
+        return TrainState(params, opt_state, state.step + 1), terms
+
+    return jax.jit(step, donate_argnums=0)
+
+
+@functools.lru_cache(maxsize=4)
+def make_eval(config, stream: StreamConfig, loss: LossConfig, seed: int, n: int = EVAL_BATCH):
+    """Loss terms on one fixed batch of held-out streets (the stream's colours and ranges)."""
+    held = dataclasses.replace(stream, streets=HELDOUT_STREETS, extra_streets=0)
+    key = jax.random.key(10_000 + seed)
+    views = jax.jit(lambda k: sample_views(k, held, held.street_pool(), n))(key)
+    return jax.jit(lambda p: loss_terms(Synthesizer(config, p), views, loss))
+
+
+def finetune(
+    out_dir,
+    *,
+    init=None,
+    steps: int = 3000,
+    batch: int = 32,
+    lr: float = 2e-4,
+    loss: LossConfig | None = None,
+    stream: StreamConfig | None = None,
+    seed: int = 0,
+    eval_every: int = 250,
+    checkpoint_every: int = 250,
+    progress: bool = True,
+) -> dict:
+    """Train to ``steps`` updates in total from the synthesizer in ``init`` (default: the
+    shipped one), resuming from ``out_dir`` if it holds a checkpoint of the same settings.
+    Adam with a cosine decay from ``lr`` to lr / 20 at ``steps``."""
+    for name, v in (("steps", steps), ("batch", batch), ("eval_every", eval_every),
+                    ("checkpoint_every", checkpoint_every)):  # fmt: skip
+        if int(v) < 1:
+            raise JaxpixError(f"{name} must be >= 1, got {v!r}")
+    if not (lr > 0 and jnp.isfinite(lr)):
+        raise JaxpixError(f"learning rate must be a finite number > 0, got {lr!r}")
+    loss = LossConfig() if loss is None else loss
+    init_dir = Path(DEFAULT_CHECKPOINT if init is None else init)
+    start_synth = load_synthesizer(init_dir)
+    cfg = start_synth.config
+    stream = StreamConfig(size=cfg.size) if stream is None else stream
+    if stream.size != cfg.size:
+        raise JaxpixError(f"stream size {stream.size} does not match the network's {cfg.size}")
+    info = checkpoint_info(init_dir)
+    meta = {
+        **dataclasses.asdict(cfg),
+        "kind": "finetune",
+        "init": {
+            "trained_steps": info.get("trained_steps", info["step"]),
+            "data": info.get("data"),
+        },  # fmt: skip
+        "loss": loss.to_dict(),
+        "stream": json.loads(json.dumps(dataclasses.asdict(stream))),
+        "batch": int(batch),
+        "lr": float(lr),
+        "steps": int(steps),
+        "seed": int(seed),
+    }
+    params = fresh_arrays(start_synth.params)
+    state = TrainState(params, optimizer(lr, steps).init(params), jnp.asarray(0, jnp.int32))
+    return run_stage(
+        out_dir, meta, state, make_step(cfg, stream, loss, int(batch), float(lr), int(steps)),
+        make_eval(cfg, stream, loss, int(seed)), steps=steps, seed=seed,
+        eval_every=eval_every, checkpoint_every=checkpoint_every, desc="finetune",
+        progress=progress,
+    )  # fmt: skip
+
+
+def run_stage(
+    out_dir, meta: dict, state: TrainState, step_fn, eval_fn, *, steps: int, seed: int,
+    eval_every: int, checkpoint_every: int, desc: str, progress: bool = True,
+) -> dict:  # fmt: skip
+    """The loop every training stage shares: resume ``state`` from the newest checkpoint in
+    ``out_dir`` (its settings must equal ``meta``), then ``state, terms = step_fn(state, key)``
+    with the key of step k ``fold_in(key(seed), k)`` up to ``steps``; every ``eval_every``
+    steps a ``log.jsonl`` row of the train terms and ``eval_fn(params)``'s terms (held out,
+    prefixed ``heldout_``), every ``checkpoint_every`` steps a checkpoint. A non-finite loss
+    stops the run with the last good checkpoint kept."""
+    out = Path(out_dir)
+    start = 0
+    if latest_step(out) is not None:
+        state, start, _ = restore_checkpoint(
+            out, state, meta, holds="a run with settings",
+            fix="resume with the same settings or give a new directory",
+        )  # fmt: skip
+    out.mkdir(parents=True, exist_ok=True)
+    log = out / "log.jsonl"
+    lines = log.read_text().splitlines() if log.exists() else []
+    lines = [ln for ln in lines if json.loads(ln)["step"] <= start]
+    root = jax.random.key(seed)
+    bar = tqdm(total=steps, initial=start, desc=desc, unit="step", disable=not progress)
+    t0, terms = time.perf_counter(), {}
+    for step in range(start, steps):
+        state, terms = step_fn(state, jax.random.fold_in(root, step))
+        done = step + 1
+        bar.update(1)
+        if done % 10 == 0 or done == steps:
+            bar.set_postfix({k: f"{float(v):.4g}" for k, v in terms.items() if k != "loss"})
+        if done % eval_every == 0 or done == steps:
+            held = {f"heldout_{k}": float(v) for k, v in eval_fn(state.params).items()}
+            row = {"step": done, **{k: float(v) for k, v in terms.items()}, **held,
+                   "seconds": time.perf_counter() - t0}  # fmt: skip
+            if not all(math.isfinite(v) for v in row.values()):
+                bar.close()
+                raise JaxpixError(
+                    f"the loss is not finite at step {done}; lower the learning rate (the "
+                    f"last good checkpoint in {str(out)!r} is kept)"
+                )
+            lines.append(json.dumps(row))
+            atomic_write(log, lambda tmp: Path(tmp).write_text("\n".join(lines) + "\n"))
+        if done % checkpoint_every == 0 or done == steps:
+            if not math.isfinite(float(terms["loss"])):
+                bar.close()
+                raise JaxpixError(
+                    f"the loss is not finite at step {done}; lower the learning rate (the "
+                    f"last good checkpoint in {str(out)!r} is kept)"
+                )
+            save_checkpoint(out, done, state, meta)
+    bar.close()
+    last = {k: float(v) for k, v in terms.items()}
+    return {"step": max(start, steps), "resumed_from": start,
+            "seconds": time.perf_counter() - t0, **last}  # fmt: skip
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("-o", "--output", required=True)
+    ap.add_argument("--init", help="synthesizer to start from (default: the shipped one)")
+    ap.add_argument("--steps", type=int, default=3000)
+    ap.add_argument("--batch", type=int, default=32)
+    ap.add_argument("--lr", type=float, default=2e-4)
+    ap.add_argument("--control", type=float, default=0.1,
+                    help="weight of the control term (0: the paper's L1 objective)")  # fmt: skip
+    ap.add_argument(
+        "--background",
+        type=float,
+        default=0.0,
+        help="weight of L1(I_Syn(s0, y), y0), the learned background",
+    )
+    ap.add_argument("--plain-weight", type=float, default=1.0,
+                    help="the plain error share of the control term (generalized: 1)")  # fmt: skip
+    ap.add_argument("--penalty", choices=[p.value for p in Penalty], default="squared")
+    ap.add_argument("--clip", type=float, help="compare forces clipped to this throttle")
+    ap.add_argument("--near-fraction", type=float, default=0.0,
+                    help="share of samples within 6 m of their s̄")  # fmt: skip
+    ap.add_argument("--extra-streets", type=int, default=60)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--checkpoint-every", type=int, default=250)
+    ap.add_argument("--export", help="also write the params-only checkpoint here")
+    args = ap.parse_args(argv)
+    try:
+        res = finetune(
+            args.output, init=args.init, steps=args.steps, batch=args.batch, lr=args.lr,
+            loss=LossConfig(
+                control=args.control, background=args.background, plain=args.plain_weight,
+                penalty=Penalty(args.penalty), clip=args.clip,
+            ),
+            stream=StreamConfig(extra_streets=args.extra_streets,
+                                near_fraction=args.near_fraction),
+            seed=args.seed,
+            checkpoint_every=args.checkpoint_every, eval_every=args.checkpoint_every,
+        )  # fmt: skip
+        if args.export:
+            command = "python -m train.finetune " + " ".join(argv or sys.argv[1:])
+            export_synthesizer(args.output, args.export, data={"command": command, **res})
+    except JaxpixError as e:
+        print(f"train.finetune: error: {e}", file=sys.stderr)
+        return 2
+    print(json.dumps(res))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
