@@ -35,8 +35,15 @@ SCENARIOS = ("seed", "road")
 
 def _fig9(out: Path, scenario: str, references, checkpoint, progress) -> dict:
     """The Fig. 9 runs of one reference (generalized error); reused from ``out`` when it holds
-    them already (an interrupted ablation resumes)."""
-    if (out / "fig9.json").exists() and (out / "fig9_spacing.npz").exists():
+    them already for the same checkpoint (an interrupted ablation resumes)."""
+    source = {"references": list(references), "checkpoint": None}
+    if "learned" in references:
+        info = jp.checkpoint_info(checkpoint)
+        source["checkpoint"] = {"path": str(checkpoint or "shipped"), "step": info["step"],
+                                "data": info.get("data")}  # fmt: skip
+    src = out / "source.json"
+    cached = src.exists() and json.loads(src.read_text()) == json_ready(source)
+    if cached and (out / "fig9.json").exists() and (out / "fig9_spacing.npz").exists():
         rows = json.loads((out / "fig9.json").read_text())
     else:
         rows = fig9.run(
@@ -47,6 +54,7 @@ def _fig9(out: Path, scenario: str, references, checkpoint, progress) -> dict:
             checkpoint=checkpoint,
             progress=progress,
         )
+        atomic_write(src, lambda t: Path(t).write_text(json.dumps(json_ready(source))))
     return {"rows": rows, "spacing": np.load(out / "fig9_spacing.npz")["spacing"]}
 
 

@@ -9,8 +9,10 @@ error, in one jitted, vmapped program per case. ``control_metrics`` reduces a cu
 
 * ``max_du_N``, ``rms_du_N``: max and RMS of |û - u*| over the grid; the max is Theorem 2's ε2
   over the grid (``epsilon2`` takes it over any region of x2 = s̄ - s); ``max_du_saturated_N``
-  the same after both forces are clipped to ±force_max, what the actuator can apply;
-* ``eq_ff_m``: the equilibrium spacing with feedforward, where û = 0 (the loop's steady
+  the same after both forces are clipped to ±force_max, what the actuator can apply without
+  feedforward;
+* ``eq_ff_m``: the equilibrium spacing with feedforward, where û = 0 (the root nearest s̄,
+  whichever way û crosses: an unstable crossing counts too) (the loop's steady
   state when the feedforward holds the cruise force); ``eq_noff_m``: without feedforward,
   where the pixel force alone holds cruise, -û = fbar2 = α2 v̄; both with the oracle's beside
   them (a pure pixel controller needs a standing error: the oracle's own ``eq_noff``);

@@ -75,6 +75,14 @@ class SynthConfig:
         if not self.width_mult > 0:
             raise JaxpixError(f"width_mult must be > 0, got {self.width_mult}")
 
+    def to_meta(self) -> dict:
+        """The JSON description saved with a checkpoint. The grid is left out while it has its
+        default, so checkpoints written before the option existed still match on resume."""
+        meta = dataclasses.asdict(self)
+        if self.grid is SamplerGrid.PIXEL_CENTRES:
+            del meta["grid"]
+        return meta
+
     @classmethod
     def paper(cls) -> SynthConfig:
         return cls(size=128, width_mult=1.0, name="paper")
@@ -361,7 +369,12 @@ def identity_grid(
 ) -> Float[Array, "H W 2"]:
     """The sampler's base grid in normalised coordinates (``SamplerGrid``): pixel centres
     (2j + 1) / W - 1, or the authors' ``linspace(-1, 1, W)``."""
-    if SamplerGrid(grid) is SamplerGrid.AUTHORS:
+    try:
+        grid = SamplerGrid(grid)
+    except ValueError:
+        names = ", ".join(g.value for g in SamplerGrid)
+        raise JaxpixError(f"unknown sampler grid {grid!r}; use one of {names}") from None
+    if grid is SamplerGrid.AUTHORS:
         xs, ys = jnp.linspace(-1.0, 1.0, width), jnp.linspace(-1.0, 1.0, height)
     else:
         xs = (2.0 * jnp.arange(width) + 1.0) / width - 1.0

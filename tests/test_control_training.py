@@ -25,9 +25,9 @@ STREAM = StreamConfig(extra_streets=2, size=16)
 
 def _random_synth(seed=0, zero_head=False):
     x = jnp.zeros((1, 16, 16, 3))
+    # zero_head=False: PyTorch's init in the last layer too, so the flow (and the warp) is
+    # random rather than the identity
     params = FlowNet(TINY, zero_head=zero_head).init(jax.random.key(seed), x, jnp.zeros((1,)))
-    # a random flow of a few pixels, so the warp is not the identity
-    params = jax.tree_util.tree_map(lambda a: a, params)
     return Synthesizer(TINY, params)
 
 
@@ -45,8 +45,8 @@ def test_sampled_views_are_the_renders_they_claim(views):
     assert np.all((views.spacing >= lo) & (views.spacing <= hi))
     assert np.all((views.sbar >= STREAM.sbar_range[0]) & (views.sbar <= STREAM.sbar_range[1]))
     assert np.all((views.y >= 0) & (views.y <= 1))
-    # one sample re-rendered by hand: its frame, reference and background differ only where
-    # the car is, and the car at the nearer spacing covers more pixels
+    # frame and reference differ from the car-free background by their car, and the car at
+    # the nearer spacing covers more of the image
     near = np.abs(np.asarray(views.y) - np.asarray(views.y0)).sum(axis=(1, 2, 3))
     ref = np.abs(np.asarray(views.ybar) - np.asarray(views.y0)).sum(axis=(1, 2, 3))
     closer = np.asarray(views.spacing) < np.asarray(views.sbar) - 2
@@ -106,9 +106,11 @@ def test_control_errors_match_a_plain_loop(clip):
         np.testing.assert_allclose(g, w, rtol=1e-4, atol=1e-5)
 
 
-def test_control_loss_value_and_gradient_against_a_plain_reference(views):
+@pytest.mark.parametrize("plain_share", [1.0, 0.25])
+def test_control_loss_value_and_gradient_against_a_plain_reference(views, plain_share):
     synth = _random_synth()
-    cfg = LossConfig(control=0.3, gain=50.0, penalty=Penalty.HUBER, huber_delta=0.05)
+    cfg = LossConfig(control=0.3, gain=50.0, penalty=Penalty.HUBER, huber_delta=0.05,
+                     plain=plain_share, background=0.5)  # fmt: skip
 
     def plain(params):
         s = Synthesizer(TINY, params)
@@ -120,7 +122,10 @@ def test_control_loss_value_and_gradient_against_a_plain_reference(views):
         dg = cfg.gain * jnp.mean(e_hat - e_star, axis=(1, 2, 3))
         d = cfg.huber_delta
         rho = lambda x: jnp.where(jnp.abs(x) <= d, 0.5 * x**2 / d, jnp.abs(x) - 0.5 * d)  # noqa: E731
-        return jnp.mean(jnp.abs(hat - views.ybar)) + cfg.control * 0.5 * jnp.mean(rho(dp) + rho(dg))
+        w = cfg.plain
+        control = jnp.mean(w * rho(dp) + rho(dg)) / (1 + w)
+        bg = jnp.mean(jnp.abs(y0h - views.y0))
+        return jnp.mean(jnp.abs(hat - views.ybar)) + cfg.control * control + cfg.background * bg
 
     f = lambda p: loss_terms(Synthesizer(TINY, p), views, cfg)["loss"]  # noqa: E731
     np.testing.assert_allclose(f(synth.params), plain(synth.params), rtol=1e-5)

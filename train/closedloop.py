@@ -31,7 +31,14 @@ import optax
 
 from jaxpix.camera import Camera
 from jaxpix.closedloop import SimConfig, simulate
-from jaxpix.control import PAPER_GAIN, LearnedReference, OracleReference, PixelController, Scene
+from jaxpix.control import (
+    CONTROLLERS,
+    PAPER_GAIN,
+    LearnedReference,
+    OracleReference,
+    PixelController,
+    Scene,
+)
 from jaxpix.dataset import StreamConfig, sample_colours, sample_views
 from jaxpix.dynamics import InitialState, Plant, plant
 from jaxpix.errors import JaxpixError
@@ -47,7 +54,9 @@ from train.trainer import TrainState, fresh_arrays
 class LoopConfig:
     """Episodes of one step (static): ``episodes`` runs of ``duration`` s at ``fps``; starts
     at rest ``s0_range`` m apart; s̄ uniform in ``sbar_range`` m; ``kind`` the error image.
-    ``u_weight`` and ``anchor`` weigh the cost's terms; ``anchor_batch`` images per step."""
+    ``u_weight`` and ``anchor`` weigh the cost's terms; ``anchor_batch`` images per step of
+    the image objective ``anchor_loss`` (row C of the README's ablation used the default,
+    the squared control term)."""
 
     episodes: int = 8
     duration: float = 15.0
@@ -58,8 +67,15 @@ class LoopConfig:
     u_weight: float = 1.0
     anchor: float = 1.0
     anchor_batch: int = 16
+    anchor_loss: LossConfig = LossConfig()
 
     def __post_init__(self):
+        if self.kind not in CONTROLLERS:
+            raise JaxpixError(f"unknown error image {self.kind!r}; use one of {CONTROLLERS}")
+        if not (self.u_weight >= 0 and self.anchor >= 0 and self.anchor_batch >= 1):
+            raise JaxpixError("u_weight and anchor must be >= 0 and anchor_batch >= 1")
+        if not 0 < self.sbar_range[0] <= self.sbar_range[1]:
+            raise JaxpixError(f"sbar_range must be positive metres, got {self.sbar_range}")
         if self.episodes < 2 or self.episodes % 2:
             raise JaxpixError(f"episodes must be an even number >= 2, got {self.episodes}")
         if not 0 < self.s0_range[0] <= self.s0_range[1]:
@@ -162,7 +178,7 @@ def finetune_loop(
     stream = StreamConfig(size=cfg.size) if stream is None else stream
     sim = SimConfig(duration=loop.duration, fps=loop.fps)
     meta = {
-        **dataclasses.asdict(cfg),
+        **cfg.to_meta(),
         "kind": "closedloop",
         "init": str(init or "shipped"),
         "loop": json.loads(json.dumps(dataclasses.asdict(loop))),
@@ -174,7 +190,7 @@ def finetune_loop(
     params = fresh_arrays(start.params)
     state = TrainState(params, opt.init(params), jnp.asarray(0, jnp.int32))
     pool = stream.street_pool()
-    step_fn = make_step(cfg, opt, stream, pool, loop, sim, LossConfig())
+    step_fn = make_step(cfg, opt, stream, pool, loop, sim, loop.anchor_loss)
     eval_fn = make_eval(cfg, stream, loop, sim, jax.random.key(20_000 + seed))
     return run_stage(
         out_dir, meta, state, step_fn, eval_fn, steps=steps, seed=seed, eval_every=eval_every,

@@ -113,15 +113,21 @@ def finetune(
     cfg = start_synth.config
     stream = StreamConfig(size=cfg.size) if stream is None else stream
     if stream.size != cfg.size:
-        raise JaxpixError(f"stream size {stream.size} does not match the network's {cfg.size}")
+        raise JaxpixError(
+            f"the stream renders {stream.size} px but the network takes {cfg.size} px; give "
+            f"StreamConfig(size={cfg.size})"
+        )
     info = checkpoint_info(init_dir)
     meta = {
-        **dataclasses.asdict(cfg),
+        **cfg.to_meta(),
         "kind": "finetune",
+        # the whole lineage: each stage keeps its starting point's own record
         "init": {
+            "path": str(init_dir),
             "trained_steps": info.get("trained_steps", info["step"]),
             "data": info.get("data"),
-        },  # fmt: skip
+            "init": info.get("init"),
+        },
         "loss": loss.to_dict(),
         "stream": json.loads(json.dumps(dataclasses.asdict(stream))),
         "batch": int(batch),
@@ -222,6 +228,7 @@ def main(argv=None) -> int:
     ap.add_argument("--export", help="also write the params-only checkpoint here")
     args = ap.parse_args(argv)
     try:
+        size = load_synthesizer(args.init).config.size  # the stream renders the network's size
         res = finetune(
             args.output, init=args.init, steps=args.steps, batch=args.batch, lr=args.lr,
             loss=LossConfig(
@@ -229,7 +236,7 @@ def main(argv=None) -> int:
                 penalty=Penalty(args.penalty), clip=args.clip,
             ),
             stream=StreamConfig(extra_streets=args.extra_streets,
-                                near_fraction=args.near_fraction),
+                                near_fraction=args.near_fraction, size=size),
             seed=args.seed,
             checkpoint_every=args.checkpoint_every, eval_every=args.checkpoint_every,
         )  # fmt: skip

@@ -66,7 +66,7 @@ def train(
     cfg = get_config(config)
     # the schedule shapes the optimizer state: resuming with another one must say so plainly
     # (not fail later as an unreadable, "corrupt" checkpoint)
-    meta = {"config": config, **dataclasses.asdict(cfg), "schedule": schedule}
+    meta = {"config": config, **cfg.to_meta(), "schedule": schedule}
     data = data or DataConfig(size=cfg.size)
     if data.size != cfg.size:
         raise JaxpixError(f"data size {data.size} does not match the network's {cfg.size}")

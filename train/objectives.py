@@ -30,7 +30,7 @@ from jaxpix.errors import JaxpixError
 from jaxpix.synthesizer import Synthesizer
 
 
-class Penalty(enum.Enum):
+class Penalty(enum.StrEnum):
     """How the control error Δu (throttle) is penalised: ``squared`` Δu², or ``huber``
     (quadratic within ``huber_delta``, linear beyond: near s̄, where u is small and its zero
     crossing is the equilibrium, small errors weigh as much as the large ones far away)."""
