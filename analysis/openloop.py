@@ -354,7 +354,7 @@ def plot_control(curves: ControlCurves, path: Path, picks) -> Path:
             col = f"C{c}"
             ax.plot(curves.s, -curves.star["generalized"][i, j], ":", color=col, lw=1.2)
             ax.plot(curves.s, -curves.hat["generalized"][i, j], "-", color=col, lw=1.0,
-                    label=f"{case.street} {case.colour}")  # fmt: skip
+                    label=f"{case.street} {case.colour} at {case.position:g} m")  # fmt: skip
         ax.axhline(0, color="k", lw=0.6)
         ax.axvline(sbar, color="k", ls="--", lw=0.6)
         ax.set_ylim(-4000, 4000)
