@@ -44,7 +44,7 @@ import numpy as np
 from flax import struct
 from jaxtyping import Array, Float
 
-from jaxpix.errors import JaxpixError, check_finite, check_range, concrete
+from jaxpix.errors import JaxpixError, as_enum, check_finite, check_range, concrete
 
 # ---------------------------------------------------------------------------------------------
 # The leader's manoeuvre
@@ -441,11 +441,7 @@ class Plant(enum.Enum):
 
 def plant(kind: Plant | str = Plant.ROAD, **overrides) -> CarFollowing:
     """A preset plant with ``overrides`` (sbar, feedforward, profile, ...)."""
-    try:
-        kind = Plant(kind)
-    except ValueError:
-        names = ", ".join(p.value for p in Plant)
-        raise JaxpixError(f"unknown plant {kind!r}; use one of {names}") from None
+    kind = as_enum(Plant, kind, "plant")
     if kind is Plant.ROAD:
         return CarFollowing(**overrides)
     alpha = SEED_MASS / SEED_TAU

@@ -27,6 +27,15 @@ def concrete(x) -> np.ndarray | None:
     return v if v.dtype.kind in "biuf" else None
 
 
+def as_enum(cls, value, what: str):
+    """``cls(value)``, or a one-line ``JaxpixError`` naming ``what`` and the valid values."""
+    try:
+        return cls(value)
+    except ValueError:
+        names = ", ".join(str(m.value) for m in cls)
+        raise JaxpixError(f"unknown {what} {value!r}; use one of {names}") from None
+
+
 def check_finite(name: str, x, fix: str) -> None:
     v = concrete(x)
     if v is not None and not np.all(np.isfinite(v)):

@@ -36,7 +36,7 @@ import jax.numpy as jnp
 from flax import struct
 from jaxtyping import Array, Float
 
-from jaxpix.errors import JaxpixError
+from jaxpix.errors import JaxpixError, as_enum
 
 _BASE = 16
 
@@ -65,11 +65,7 @@ class SynthConfig:
     grid: SamplerGrid = SamplerGrid.PIXEL_CENTRES
 
     def __post_init__(self):
-        try:
-            object.__setattr__(self, "grid", SamplerGrid(self.grid))
-        except ValueError:
-            names = ", ".join(g.value for g in SamplerGrid)
-            raise JaxpixError(f"unknown sampler grid {self.grid!r}; use one of {names}") from None
+        object.__setattr__(self, "grid", as_enum(SamplerGrid, self.grid, "sampler grid"))
         if self.size < 4 or self.size & (self.size - 1):
             raise JaxpixError(f"synthesizer size must be a power of two >= 4, got {self.size}")
         if not self.width_mult > 0:
@@ -369,12 +365,7 @@ def identity_grid(
 ) -> Float[Array, "H W 2"]:
     """The sampler's base grid in normalised coordinates (``SamplerGrid``): pixel centres
     (2j + 1) / W - 1, or the authors' ``linspace(-1, 1, W)``."""
-    try:
-        grid = SamplerGrid(grid)
-    except ValueError:
-        names = ", ".join(g.value for g in SamplerGrid)
-        raise JaxpixError(f"unknown sampler grid {grid!r}; use one of {names}") from None
-    if grid is SamplerGrid.AUTHORS:
+    if as_enum(SamplerGrid, grid, "sampler grid") is SamplerGrid.AUTHORS:
         xs, ys = jnp.linspace(-1.0, 1.0, width), jnp.linspace(-1.0, 1.0, height)
     else:
         xs = (2.0 * jnp.arange(width) + 1.0) / width - 1.0

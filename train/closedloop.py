@@ -42,10 +42,10 @@ from jaxpix.control import (
 from jaxpix.dataset import StreamConfig, sample_colours, sample_views
 from jaxpix.dynamics import InitialState, Plant, plant
 from jaxpix.errors import JaxpixError
-from jaxpix.pretrained import DEFAULT_CHECKPOINT, export_synthesizer, load_synthesizer
+from jaxpix.pretrained import DEFAULT_CHECKPOINT, load_synthesizer
 from jaxpix.scene import HELDOUT_STREETS, Leader, stack
 from jaxpix.synthesizer import Synthesizer
-from train.finetune import run_stage
+from train.finetune import check_stage_args, run_stage, stage_cli
 from train.objectives import LossConfig, loss_terms
 from train.trainer import TrainState, fresh_arrays
 
@@ -166,12 +166,7 @@ def finetune_loop(
 ) -> dict:
     """Fine-tune the synthesizer in ``init`` (default: the shipped one) through the closed
     loop to ``steps`` Adam steps (gradients clipped to norm 1), resuming from ``out_dir``."""
-    for name, v in (("steps", steps), ("eval_every", eval_every),
-                    ("checkpoint_every", checkpoint_every)):  # fmt: skip
-        if int(v) < 1:
-            raise JaxpixError(f"{name} must be >= 1, got {v!r}")
-    if not (lr > 0 and jnp.isfinite(lr)):
-        raise JaxpixError(f"learning rate must be a finite number > 0, got {lr!r}")
+    check_stage_args(lr, steps=steps, eval_every=eval_every, checkpoint_every=checkpoint_every)
     loop = LoopConfig() if loop is None else loop
     start = load_synthesizer(Path(DEFAULT_CHECKPOINT if init is None else init))
     cfg = start.config
@@ -209,19 +204,10 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--export", help="also write the params-only checkpoint here")
     args = ap.parse_args(argv)
-    try:
-        res = finetune_loop(
-            args.output, init=args.init, steps=args.steps, lr=args.lr, seed=args.seed,
-            loop=LoopConfig(episodes=args.episodes, duration=args.duration),
-        )  # fmt: skip
-        if args.export:
-            command = "python -m train.closedloop " + " ".join(argv or sys.argv[1:])
-            export_synthesizer(args.output, args.export, data={"command": command, **res})
-    except JaxpixError as e:
-        print(f"train.closedloop: error: {e}", file=sys.stderr)
-        return 2
-    print(json.dumps(res))
-    return 0
+    return stage_cli("train.closedloop", argv, args, lambda: finetune_loop(
+        args.output, init=args.init, steps=args.steps, lr=args.lr, seed=args.seed,
+        loop=LoopConfig(episodes=args.episodes, duration=args.duration),
+    ))  # fmt: skip
 
 
 if __name__ == "__main__":

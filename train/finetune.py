@@ -101,12 +101,8 @@ def finetune(
     """Train to ``steps`` updates in total from the synthesizer in ``init`` (default: the
     shipped one), resuming from ``out_dir`` if it holds a checkpoint of the same settings.
     Adam with a cosine decay from ``lr`` to lr / 20 at ``steps``."""
-    for name, v in (("steps", steps), ("batch", batch), ("eval_every", eval_every),
-                    ("checkpoint_every", checkpoint_every)):  # fmt: skip
-        if int(v) < 1:
-            raise JaxpixError(f"{name} must be >= 1, got {v!r}")
-    if not (lr > 0 and jnp.isfinite(lr)):
-        raise JaxpixError(f"learning rate must be a finite number > 0, got {lr!r}")
+    check_stage_args(lr, steps=steps, batch=batch, eval_every=eval_every,
+                     checkpoint_every=checkpoint_every)  # fmt: skip
     loss = LossConfig() if loss is None else loss
     init_dir = Path(DEFAULT_CHECKPOINT if init is None else init)
     start_synth = load_synthesizer(init_dir)
@@ -143,6 +139,30 @@ def finetune(
         eval_every=eval_every, checkpoint_every=checkpoint_every, desc="finetune",
         progress=progress,
     )  # fmt: skip
+
+
+def check_stage_args(lr: float, **counts) -> None:
+    """One-line errors for a stage's learning rate (finite, > 0) and step counts (>= 1)."""
+    for name, v in counts.items():
+        if int(v) < 1:
+            raise JaxpixError(f"{name} must be >= 1, got {v!r}")
+    if not (lr > 0 and math.isfinite(lr)):
+        raise JaxpixError(f"learning rate must be a finite number > 0, got {lr!r}")
+
+
+def stage_cli(module: str, argv, args, run) -> int:
+    """The shared end of a stage's command line: ``res = run()``, the export if asked for (with
+    the command that made it), the result as JSON; a ``JaxpixError`` is one line and exit 2."""
+    try:
+        res = run()
+        if args.export:
+            command = f"python -m {module} " + " ".join(argv or sys.argv[1:])
+            export_synthesizer(args.output, args.export, data={"command": command, **res})
+    except JaxpixError as e:
+        print(f"{module}: error: {e}", file=sys.stderr)
+        return 2
+    print(json.dumps(res))
+    return 0
 
 
 def run_stage(
@@ -227,9 +247,10 @@ def main(argv=None) -> int:
     ap.add_argument("--checkpoint-every", type=int, default=250)
     ap.add_argument("--export", help="also write the params-only checkpoint here")
     args = ap.parse_args(argv)
-    try:
+
+    def run():
         size = load_synthesizer(args.init).config.size  # the stream renders the network's size
-        res = finetune(
+        return finetune(
             args.output, init=args.init, steps=args.steps, batch=args.batch, lr=args.lr,
             loss=LossConfig(
                 control=args.control, background=args.background, plain=args.plain_weight,
@@ -240,14 +261,8 @@ def main(argv=None) -> int:
             seed=args.seed,
             checkpoint_every=args.checkpoint_every, eval_every=args.checkpoint_every,
         )  # fmt: skip
-        if args.export:
-            command = "python -m train.finetune " + " ".join(argv or sys.argv[1:])
-            export_synthesizer(args.output, args.export, data={"command": command, **res})
-    except JaxpixError as e:
-        print(f"train.finetune: error: {e}", file=sys.stderr)
-        return 2
-    print(json.dumps(res))
-    return 0
+
+    return stage_cli("train.finetune", argv, args, run)
 
 
 if __name__ == "__main__":
