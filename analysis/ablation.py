@@ -11,7 +11,7 @@ For each row (a name, a checkpoint, how it was trained and how long it took):
 * the learned Fig. 9 (``analysis.fig9``, generalized error, both scenarios, its four cases):
   the worst 95th percentile of |s_learned(t) - s_oracle(t)| at s̄ = 10 and 20 m, collisions.
 
-    python -m analysis.ablation -o docs/ablation NAME=DIR[:MINUTES[:NOTE]] ...
+    python -m jaxpix.analysis.ablation -o docs/ablation NAME=DIR[:MINUTES[:NOTE]] ...
 
 writes ``ablation.json``, ``ablation.md`` and, per row, ``ROW/control.md`` and its figures. The
 oracle loops are run once and shared by every row.
@@ -26,9 +26,8 @@ from pathlib import Path
 import numpy as np
 
 import jaxpix as jp
-from analysis import fig9, openloop
-from analysis.runs import json_ready
-from jaxpix.images import atomic_write
+from jaxpix.analysis import fig9, openloop
+from jaxpix.files import atomic_write, json_ready, write_json
 
 SCENARIOS = ("seed", "road")
 
@@ -54,7 +53,7 @@ def _fig9(out: Path, scenario: str, references, checkpoint, progress) -> dict:
             checkpoint=checkpoint,
             progress=progress,
         )
-        atomic_write(src, lambda t: Path(t).write_text(json.dumps(json_ready(source))))
+        write_json(src, source, indent=None)
     return {"rows": rows, "spacing": np.load(out / "fig9_spacing.npz")["spacing"]}
 
 

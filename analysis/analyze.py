@@ -18,25 +18,19 @@ The generalized error is the one whose sign assumption A3 holds for every colour
 from __future__ import annotations
 
 import dataclasses
-import json
 import time
 import warnings
 from pathlib import Path
 
-import matplotlib
+import numpy as np
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-import jaxpix as jp  # noqa: E402
-from analysis.runs import json_ready  # noqa: E402
-from jaxpix.assumptions import Thresholds, check_assumptions, epsilon2, error_curves  # noqa: E402
-from jaxpix.errors import JaxpixError  # noqa: E402
-from jaxpix.images import atomic_write  # noqa: E402
-from jaxpix.sof import closed_form, solve_sof  # noqa: E402
-from jaxpix.stability import initial_grid, sweep  # noqa: E402
-from jaxpix.uub import bound_terms, theorem2  # noqa: E402
+import jaxpix as jp
+from jaxpix.assumptions import Thresholds, check_assumptions, epsilon2, error_curves
+from jaxpix.errors import JaxpixError, as_enum
+from jaxpix.files import atomic_write, figure, json_ready, save_figure, write_json
+from jaxpix.sof import closed_form, solve_sof
+from jaxpix.stability import initial_grid, sweep
+from jaxpix.uub import bound_terms, theorem2
 
 
 @dataclasses.dataclass(frozen=True)
@@ -45,7 +39,7 @@ class AnalyzeSettings:
     street: str = "harbour"
     leader: str = "red"
     streets: tuple = (*jp.TRAIN_STREETS, *jp.HELDOUT_STREETS)  # for A1
-    controller: str = "generalized"
+    controller: jp.ErrorKind = jp.ErrorKind.GENERALIZED
     gain: float = jp.PAPER_GAIN
     s_step: float = 0.25  # m, the spacing grid of the error curves
     grid: tuple = (9, 9)  # sweep initial conditions, x2 x x3
@@ -55,6 +49,9 @@ class AnalyzeSettings:
     fps: float = 20.0
     checkpoint: str | None = None
     gain_file: str | None = None  # a tuned gain replaces ``gain``
+
+    def __post_init__(self):
+        object.__setattr__(self, "controller", as_enum(jp.ErrorKind, self.controller, "controller"))
 
 
 def trained_sbar_warning(sbar: float, info: dict) -> str | None:
@@ -70,161 +67,162 @@ def trained_sbar_warning(sbar: float, info: dict) -> str | None:
 
 
 def analyze(out_dir, settings: AnalyzeSettings | None = None, *, progress: bool = True) -> dict:
+    """Assumptions A1-A6, Lemma 1, Theorem 2 and an empirical sweep of the learned loop for one
+    street and leader; writes report.md/json, sweep.npz and figures into ``out_dir``."""
     cfg = settings or AnalyzeSettings()
+    t0 = time.perf_counter()
+    synth, info, warn, camera, leader, streets, dyn, gain = _setup(cfg)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    t0 = time.perf_counter()
-    synth = jp.load_synthesizer(cfg.checkpoint)
-    info = jp.checkpoint_info(cfg.checkpoint)
-    warn = trained_sbar_warning(cfg.sbar, info)
-    if warn:
-        warnings.warn(warn + "; the synthesizer extrapolates there", stacklevel=2)
-    size = synth.config.size
-    camera = jp.Camera(width=size, height=size)
-    leader = jp.get_leader(cfg.leader)
-    if leader is None:
-        raise JaxpixError("--leader must name a car colour")
-    leader.check()
-    if cfg.street not in cfg.streets:
-        streets = (cfg.street, *cfg.streets)
-    else:
-        streets = cfg.streets
-    dyn = jp.CarFollowing(sbar=cfg.sbar, feedforward=True).check()
-    gain = cfg.gain
-    if cfg.gain_file:
-        from jaxpix.gains import PDGain, load_gain
-
-        g = load_gain(cfg.gain_file, camera)
-        if isinstance(g, PDGain):
-            raise JaxpixError("analyze takes static gains (scalar, pixelmap, smooth), not pd")
-        gain = g.gain_map(camera)
     # from 2 m (closer than the synthesizer's training data, which starts at 5.5 m) so that
     # Theorem 2's domain reaches past the swept region on the near side
     s_grid = np.arange(2.0, 40.0 + 1e-9, cfg.s_step)
-    if not (s_grid[0] < cfg.sbar < s_grid[-1]):
-        raise JaxpixError(f"sbar must lie inside the measured spacings (2, 40) m, got {cfg.sbar}")
-
-    # -- assumptions ---------------------------------------------------------------------------
-    curves = error_curves(
-        camera,
-        {n: jp.get_street(n) for n in streets},
-        leader,
-        cfg.sbar,
-        s_grid,
-        synth=synth,
-        gain=gain,
-        dynamics=dyn,
-    )
-    thresholds = Thresholds()
-    rows = check_assumptions(curves, thresholds)
-    c = next(r["c"] for r in rows if r["name"].startswith("A5"))
+    curves = error_curves(camera, {n: jp.get_street(n) for n in streets}, leader, cfg.sbar,
+                          s_grid, synth=synth, gain=gain, dynamics=dyn)  # fmt: skip
+    rows = check_assumptions(curves, Thresholds())
+    c = next(r["c"] for r in rows if r["id"] == "A5")
     k = streets.index(cfg.street)
-
-    # -- Lemma 1 -------------------------------------------------------------------------------
-    m = (dyn.alpha1, dyn.m1, dyn.alpha2, dyn.m2)
-    lemma = {"c_per_m": c}
-    if c > 0:
-        num = solve_sof(*m, c)
-        cf = closed_form(*m, c)
-        pr = closed_form(*m, c, printed=True)
-        # the appendix compared where alpha1/m1 != alpha2/m2 too (a heavier, draggier leader)
-        m_uneq = (2 * dyn.alpha1, dyn.m1, dyn.alpha2, dyn.m2)
-        num_u, cf_u, pr_u = (
-            solve_sof(*m_uneq, c), closed_form(*m_uneq, c), closed_form(*m_uneq, c, printed=True)
-        )  # fmt: skip
-        rel = lambda a, b: float(np.abs(a.P - b.P).max() / np.abs(b.P).max())  # noqa: E731
-        lemma |= {
-            "numerical": num.to_dict(),
-            "closed_form": cf.to_dict(),
-            "closed_form_vs_numerical": rel(cf, num),
-            "printed_vs_numerical": rel(pr, num),
-            "unequal_ratios": {
-                "alpha1, m1, alpha2, m2": list(m_uneq),
-                "numerical": num_u.to_dict(),
-                "closed_form_vs_numerical": rel(cf_u, num_u),
-                "printed_vs_numerical": rel(pr_u, num_u),
-                "printed_riccati_residual": pr_u.riccati_residual,
-            },
-        }
-
-    # -- Theorem 2 -----------------------------------------------------------------------------
-    kind = cfg.controller
-    u_star = curves.u_star_gen[k] if kind == "generalized" else curves.u_star_plain[k]
-    u_hat = curves.u_hat_gen[k] if kind == "generalized" else curves.u_hat_plain[k]
-    eps2 = epsilon2(curves, kind)
-    # ε2 over the swept region (the initial x2 range), as the theorem needs it there
-    region = (curves.x2 >= cfg.x2_range[0]) & (curves.x2 <= cfg.x2_range[1])
-    eps2_street = float(np.max(np.abs(u_hat - u_star)[region]))
-    theory = theorem2(curves.x2, u_star, eps2_street, m2=dyn.m2, alpha2=dyn.alpha2)
-    theory["eps2_all_streets_N"] = eps2
-    theory["eps2_whole_range_N"] = float(np.max(np.abs(u_hat - u_star)))
-
-    # -- empirical bound from a sweep of the learned loop --------------------------------------
+    lemma = _lemma1(dyn, c)
+    theory, u_star = _theorem2(curves, cfg, k, dyn)
     scene = jp.Scene(camera, jp.get_street(cfg.street), leader)
-    ctrl = jp.PixelController(gain, kind).check(camera)
-    ref = jp.LearnedReference(synth, background="synth")
-    inits = initial_grid(dyn, cfg.x2_range, cfg.x3_range, cfg.grid)
-    x0s = np.asarray(dyn.error_state(inits))  # this plant's (x1, x2, x3, p), for the plots
-    sim = jp.SimConfig(duration=cfg.duration, fps=cfg.fps)
-    summ = sweep(scene, dyn, ctrl, inits, reference=ref, config=sim, progress=progress)
-    collided = np.asarray(summ.collided)
-    ub = np.asarray(summ.ultimate_bound_state)
-    arrays = {k: np.asarray(getattr(summ, k)) for k in summ.__dataclass_fields__}
-    atomic_write(out / "sweep.npz", lambda t: np.savez(t, x0s=x0s, **arrays))
-    empirical = {
-        "runs": int(len(x0s)),
-        "collisions": int(collided.sum()),
-        "ultimate_bound": float(ub[~collided].max()) if (~collided).any() else None,
-        "worst_steady_state_error_m": float(np.abs(np.asarray(summ.steady_state_error_m))[
-            ~collided].max()) if (~collided).any() else None,
-    }  # fmt: skip
-    if empirical["ultimate_bound"] is None:
-        empirical["message"] = (
-            "every run collided: no ultimate bound; shrink the initial region or lower the gain"
-        )
-    theo_b = theory["ultimate_bound"]
-    emp_b = empirical["ultimate_bound"]
-    if emp_b is None:
-        comparison = "no empirical bound (every run collided)"
-    elif theo_b is None:
-        fl = theory["x2_floor_m"]
-        comparison = (
-            f"the theorem's bound is not established inside the measured domain (radius "
-            f"{theory['domain_radius']:.1f}): dV/dt may be positive out to r = "
-            f"{theory['radius']:.1f}, because the synthesis error ε2 = {theory['eps2_N']:.0f} N "
-            f"is large: the bound needs |x3| >= ε2/α2 = {theory['x3_floor_mps']:.1f} m/s for "
-            f"every choice of weights, and |u*(x2)| >= ε2 only beyond x2 = "
-            f"{'never' if fl[0] is None else f'-{fl[0]:.1f}'} / "
-            f"{'never' if fl[1] is None else f'+{fl[1]:.1f}'} m (A6 holds as an assumption, "
-            f"but its ε is too large for the bound to be informative); the empirical bound "
-            f"{emp_b:.2f} lies inside it trivially"
-        )
-    else:
-        comparison = (
-            f"empirical {emp_b:.2f} {'<=' if emp_b <= theo_b else '>'} theoretical {theo_b:.2f}"
-        )
-    control = _control_quality(synth, cfg, dyn, gain, out / "control_curve.png")
-    failing = [r["name"] for r in rows if not r["passed"]]
+    summ, x0s, empirical = _empirical(scene, synth, cfg, dyn, gain, out, progress)
     report = {
         "settings": {**dataclasses.asdict(cfg), "streets": list(streets)},
         "gain_mean": float(np.mean(np.asarray(gain))),
         "checkpoint": info,
         "warning": warn,
         "assumptions": rows,
-        "failing_assumptions": failing,
+        "failing_assumptions": [r["name"] for r in rows if not r["passed"]],
         "lemma1": lemma,
         "theorem2": theory,
         "empirical": empirical,
-        "comparison": comparison,
-        "control": control,
+        "comparison": _comparison(theory, empirical),
+        "control": _control_quality(synth, cfg, dyn, gain, out / "control_curve.png"),
         "seconds": time.perf_counter() - t0,
     }
-    _plot_assumptions(curves, k, out / "assumptions.png", kind)
+    _plot_assumptions(curves, k, out / "assumptions.png", cfg.controller)
     _plot_uub(curves, u_star, theory, x0s, summ, dyn, out / "uub.png")
     report = json_ready(report)
-    atomic_write(out / "report.json", lambda t: Path(t).write_text(json.dumps(report, indent=1)))
+    write_json(out / "report.json", report, indent=1)
     atomic_write(out / "report.md", lambda t: Path(t).write_text(markdown(report)))
     return report
+
+
+def _setup(cfg: AnalyzeSettings):
+    """Everything checked before any output is made."""
+    synth = jp.load_synthesizer(cfg.checkpoint)
+    info = jp.checkpoint_info(cfg.checkpoint)
+    warn = trained_sbar_warning(cfg.sbar, info)
+    if warn:
+        warnings.warn(warn + "; the synthesizer extrapolates there", stacklevel=3)
+    camera = jp.Camera(width=synth.config.size, height=synth.config.size)
+    leader = jp.get_leader(cfg.leader)
+    if leader is None:
+        raise JaxpixError("--leader must name a car colour")
+    leader.check()
+    streets = cfg.streets if cfg.street in cfg.streets else (cfg.street, *cfg.streets)
+    dyn = jp.CarFollowing(sbar=cfg.sbar, feedforward=True).check()
+    gain = cfg.gain
+    if cfg.gain_file:
+        g = jp.load_gain(cfg.gain_file, camera)
+        if isinstance(g, jp.PDGain):
+            raise JaxpixError("analyze takes static gains (scalar, pixelmap, smooth), not pd")
+        gain = g.gain_map(camera)
+    if not 2.0 < cfg.sbar < 40.0:
+        raise JaxpixError(f"sbar must lie inside the measured spacings (2, 40) m, got {cfg.sbar}")
+    return synth, info, warn, camera, leader, streets, dyn, gain
+
+
+def _lemma1(dyn, c: float) -> dict:
+    """Lemma 1 numerically and in closed form, at the plant's ratios and at unequal ones (a
+    heavier, draggier leader, as the appendix compared); the numerical solve is flagged, not
+    raised, when it does not converge, and the report says so."""
+    lemma = {"c_per_m": c}
+    if c <= 0:
+        return lemma
+    m = (dyn.alpha1, dyn.m1, dyn.alpha2, dyn.m2)
+    m_uneq = (2 * dyn.alpha1, dyn.m1, dyn.alpha2, dyn.m2)
+    num, num_u = solve_sof(*m, c, throw=False), solve_sof(*m_uneq, c, throw=False)
+    cf, pr = closed_form(*m, c), closed_form(*m, c, printed=True)
+    cf_u, pr_u = closed_form(*m_uneq, c), closed_form(*m_uneq, c, printed=True)
+    rel = lambda a, b: float(np.abs(a.P - b.P).max() / np.abs(b.P).max())  # noqa: E731
+    return lemma | {
+        "numerical": num.to_dict(),
+        "closed_form": cf.to_dict(),
+        "closed_form_vs_numerical": rel(cf, num),
+        "printed_vs_numerical": rel(pr, num),
+        "unequal_ratios": {
+            "alpha1, m1, alpha2, m2": list(m_uneq),
+            "numerical": num_u.to_dict(),
+            "closed_form_vs_numerical": rel(cf_u, num_u),
+            "printed_vs_numerical": rel(pr_u, num_u),
+            "printed_riccati_residual": pr_u.riccati_residual,
+        },
+    }
+
+
+def _theorem2(curves, cfg: AnalyzeSettings, k: int, dyn):
+    """Theorem 2's radius and bound from the exact control of street ``k`` and ε2 over the
+    swept x2 region (as the theorem needs it there); and that exact control."""
+    gen = cfg.controller is jp.ErrorKind.GENERALIZED
+    u_star = curves.u_star_gen[k] if gen else curves.u_star_plain[k]
+    u_hat = curves.u_hat_gen[k] if gen else curves.u_hat_plain[k]
+    region = (curves.x2 >= cfg.x2_range[0]) & (curves.x2 <= cfg.x2_range[1])
+    eps2_street = float(np.max(np.abs(u_hat - u_star)[region]))
+    theory = theorem2(curves.x2, u_star, eps2_street, m2=dyn.m2, alpha2=dyn.alpha2)
+    theory["eps2_all_streets_N"] = epsilon2(curves, cfg.controller)
+    theory["eps2_whole_range_N"] = float(np.max(np.abs(u_hat - u_star)))
+    return theory, u_star
+
+
+def _empirical(scene, synth, cfg: AnalyzeSettings, dyn, gain, out: Path, progress: bool):
+    """A sweep of the learned loop over the initial region: its summary, the initial error
+    states (for the plots) and the empirical ultimate bound; writes sweep.npz."""
+    ctrl = jp.PixelController(gain, cfg.controller).check(scene.camera)
+    ref = jp.LearnedReference(synth, background=jp.BackgroundSource.SYNTH)
+    inits = initial_grid(dyn, cfg.x2_range, cfg.x3_range, cfg.grid)
+    x0s = np.asarray(dyn.error_state(inits))  # this plant's (x1, x2, x3, p)
+    sim = jp.SimConfig(duration=cfg.duration, fps=cfg.fps)
+    summ = sweep(scene, dyn, ctrl, inits, reference=ref, config=sim, progress=progress)
+    collided = np.asarray(summ.collided)
+    arrays = {name: np.asarray(getattr(summ, name)) for name in summ.__dataclass_fields__}
+    atomic_write(out / "sweep.npz", lambda t: np.savez(t, x0s=x0s, **arrays))
+    alive = ~collided
+    sse = np.abs(np.asarray(summ.steady_state_error_m))
+    empirical = {
+        "runs": int(len(x0s)),
+        "collisions": int(collided.sum()),
+        "ultimate_bound": float(np.asarray(summ.ultimate_bound_state)[alive].max())
+        if alive.any()
+        else None,
+        "worst_steady_state_error_m": float(sse[alive].max()) if alive.any() else None,
+    }
+    if empirical["ultimate_bound"] is None:
+        empirical["message"] = (
+            "every run collided: no ultimate bound; shrink the initial region or lower the gain"
+        )
+    return summ, x0s, empirical
+
+
+def _comparison(theory: dict, empirical: dict) -> str:
+    """One sentence: the empirical bound against the theorem's."""
+    theo_b, emp_b = theory["ultimate_bound"], empirical["ultimate_bound"]
+    if emp_b is None:
+        return "no empirical bound (every run collided)"
+    if theo_b is not None:
+        return f"empirical {emp_b:.2f} {'<=' if emp_b <= theo_b else '>'} theoretical {theo_b:.2f}"
+    fl = theory["x2_floor_m"]
+    return (
+        f"the theorem's bound is not established inside the measured domain (radius "
+        f"{theory['domain_radius']:.1f}): dV/dt may be positive out to r = "
+        f"{theory['radius']:.1f}, because the synthesis error ε2 = {theory['eps2_N']:.0f} N "
+        f"is large: the bound needs |x3| >= ε2/α2 = {theory['x3_floor_mps']:.1f} m/s for "
+        f"every choice of weights, and |u*(x2)| >= ε2 only beyond x2 = "
+        f"{'never' if fl[0] is None else f'-{fl[0]:.1f}'} / "
+        f"{'never' if fl[1] is None else f'+{fl[1]:.1f}'} m (A6 holds as an assumption, "
+        f"but its ε is too large for the bound to be informative); the empirical bound "
+        f"{emp_b:.2f} lies inside it trivially"
+    )
 
 
 def _control_quality(synth, cfg: AnalyzeSettings, dyn, gain, path) -> list[dict]:
@@ -236,7 +234,7 @@ def _control_quality(synth, cfg: AnalyzeSettings, dyn, gain, path) -> list[dict]
     curves = control_curves(synth, [Case(cfg.street, cfg.leader)], [cfg.sbar], s_grid,
                             gain=gain, dynamics=dyn)  # fmt: skip
     rows = control_metrics(curves, dynamics=dyn)
-    fig, ax = plt.subplots(figsize=(6.5, 3.8))
+    fig, ax = figure(figsize=(6.5, 3.8))
     for kind, col in (("plain", "C0"), ("generalized", "C1")):
         ax.plot(s_grid, -curves.star[kind][0, 0], ":", color=col, label=f"exact, {kind}")
         ax.plot(s_grid, -curves.hat[kind][0, 0], "-", color=col, label=f"learned, {kind}")
@@ -250,14 +248,13 @@ def _control_quality(synth, cfg: AnalyzeSettings, dyn, gain, path) -> list[dict]
     ax.set_title(f"control curve, {cfg.street} {cfg.leader}, s̄ = {cfg.sbar:g} m", fontsize=9)
     ax.legend(fontsize=7)
     fig.tight_layout()
-    atomic_write(path, lambda t: fig.savefig(t, format="png", dpi=100))
-    plt.close(fig)
+    save_figure(path, fig)
     return rows
 
 
 def _plot_assumptions(curves, k, path, kind):
     x2 = curves.x2
-    fig, ax = plt.subplots(2, 3, figsize=(13, 7))
+    fig, ax = figure(2, 3, figsize=(13, 7))
     ax = ax.ravel()
     for i, name in enumerate(curves.streets):
         lw = 2.0 if i == k else 0.8
@@ -283,8 +280,7 @@ def _plot_assumptions(curves, k, path, kind):
     ax[2].legend(fontsize=7)
     ax[5].legend(fontsize=7)
     fig.tight_layout()
-    atomic_write(path, lambda t: fig.savefig(t, format="png", dpi=100))
-    plt.close(fig)
+    save_figure(path, fig)
 
 
 def _plot_uub(curves, u_star, theory, x0s, summ, dyn, path):
@@ -294,7 +290,7 @@ def _plot_uub(curves, u_star, theory, x0s, summ, dyn, path):
     X2, X3 = np.meshgrid(x2, x3)
     phi, _ = bound_terms((X2, X3), u_star[order], theory["eps2_N"], dyn.m2, dyn.alpha2,
                          theory["w3"])  # fmt: skip
-    fig, ax = plt.subplots(figsize=(7, 5))
+    fig, ax = figure(figsize=(7, 5))
     ax.contourf(X2, X3, (phi > 0).astype(float), levels=[0.5, 1.5], colors=["#f4c7c3"])
     ax.contour(X2, X3, phi, levels=[0.0], colors="r", linewidths=0.8)
     t = np.linspace(0, 2 * np.pi, 200)
@@ -319,8 +315,7 @@ def _plot_uub(curves, u_star, theory, x0s, summ, dyn, path):
     ax.set_title("Theorem 2: shaded where the bound allows dV/dt > 0", fontsize=9)
     ax.legend(fontsize=7, loc="lower left")
     fig.tight_layout()
-    atomic_write(path, lambda t: fig.savefig(t, format="png", dpi=100))
-    plt.close(fig)
+    save_figure(path, fig)
 
 
 def markdown(r: dict) -> str:
@@ -349,8 +344,14 @@ def markdown(r: dict) -> str:
         ev = ", ".join(f"{e[0]:.4g}{e[1]:+.4g}i" for e in n["eigenvalues"])
         u = lem["unequal_ratios"]
         lines += [
-            f"c = {lem['c_per_m']:.4g} per m (from A5). Numerical solution (Levenberg-Marquardt "
-            f"on the Riccati equation, the kernel condition and G2 = 0): Riccati residual "
+            f"c = {lem['c_per_m']:.4g} per m (from A5). Numerical solution (optimistix dogleg "
+            f"on the Riccati equation, the kernel condition and G2 = 0), "
+            + (
+                "converged"
+                if n["converged"]
+                else "**did not converge: the closed form below is the result to use**"
+            )
+            + f" in {n['steps']} steps: Riccati residual "
             f"{n['riccati_residual']:.2e}, kernel residual {n['kernel_residual']:.2e}, "
             f"P >= 0: {n['psd']} (min eigenvalue {n['min_eigenvalue_P']:.4g}).",
             "",

@@ -11,7 +11,8 @@ import jax.numpy as jnp
 import numpy as np
 from PIL import Image, ImageDraw, ImageFont
 
-from jaxpix.images import atomic_write, to_uint8
+from jaxpix.files import atomic_write
+from jaxpix.images import to_uint8
 
 
 def loop_frames(scene, dyn, ctrl, reference, traj, *, max_frames: int = 80):

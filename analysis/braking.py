@@ -1,7 +1,7 @@
 """Braking sweeps: the leader cruises, then brakes to a stop at several decelerations, while
 the pixel loop (oracle and learned reference) runs from a grid of initial conditions.
 
-    python -m analysis.braking [-o docs/braking] [--decels 1,2,3,4,6,8] [--grid 7x7]
+    python -m jaxpix.analysis.braking [-o docs/braking] [--decels 1,2,3,4,6,8] [--grid 7x7]
 
 The road plant, no feedforward (the pixel error alone drives the throttle, as in the seed's
 runs), generalized error, the paper's gain, s̄ = 20 m; the proportional controller (``P``) and
@@ -29,19 +29,14 @@ import math
 import time
 from pathlib import Path
 
-import matplotlib
+import jax
+import jax.numpy as jnp
+import numpy as np
+from tqdm.auto import tqdm
 
-matplotlib.use("Agg")
-import jax  # noqa: E402
-import jax.numpy as jnp  # noqa: E402
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from tqdm.auto import tqdm  # noqa: E402
-
-import jaxpix as jp  # noqa: E402
-from analysis.runs import json_ready  # noqa: E402
-from jaxpix.closedloop import check_inputs  # noqa: E402
-from jaxpix.images import atomic_write  # noqa: E402
+import jaxpix as jp
+from jaxpix.closedloop import check_inputs
+from jaxpix.files import atomic_write, figure, json_ready, save_figure
 
 
 def stopping_distance(v: float, decel: float, drag: float) -> float:
@@ -108,7 +103,7 @@ def run(
     scene = jp.Scene(camera, jp.get_street(street), jp.get_leader(colour))
     ctrls = {
         "P": jp.PixelController(jp.PAPER_GAIN, "generalized"),
-        "PD": jp.PixelController(jp.PAPER_GAIN, "generalized", kd=3.0 * jp.PAPER_GAIN),
+        "PD": jp.PDController(jp.PAPER_GAIN, 3.0 * jp.PAPER_GAIN, "generalized"),
     }
     cfg = jp.SimConfig(duration=duration, fps=fps)
     refs = {"oracle": jp.OracleReference()}
@@ -181,7 +176,7 @@ def run(
 
 def _plot(result, path, decels, pairs, grid, inits):
     ncol = 1 + (len(pairs) + 1) // 2
-    fig, axes = plt.subplots(2, ncol, figsize=(4.6 * ncol, 7.6), squeeze=False)
+    fig, axes = figure(2, ncol, figsize=(4.6 * ncol, 7.6), squeeze=False)
     ax = axes[0, 0]
     for ref, ctrl in pairs:
         rs = [r for r in result["rows"] if (r["reference"], r["controller"]) == (ref, ctrl)]
@@ -211,8 +206,7 @@ def _plot(result, path, decels, pairs, grid, inits):
                      f"{v0.min():.1f}–{v0.max():.1f} m/s", fontsize=8)  # fmt: skip
         fig.colorbar(im, ax=ax, label="minimum spacing (m); 1 m = collision")
     fig.tight_layout()
-    atomic_write(path, lambda p: fig.savefig(p, format="png", dpi=100))
-    plt.close(fig)
+    save_figure(path, fig)
 
 
 def markdown(rows) -> str:

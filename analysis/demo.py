@@ -15,22 +15,16 @@ minutes on a laptop CPU.
 
 from __future__ import annotations
 
-import json
 import time
 from pathlib import Path
 
-import matplotlib
+import numpy as np
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-import jaxpix as jp  # noqa: E402
-from analysis import fig9  # noqa: E402
-from analysis.analyze import AnalyzeSettings, analyze  # noqa: E402
-from analysis.animation import animate_run  # noqa: E402
-from analysis.runs import json_ready  # noqa: E402
-from jaxpix.images import atomic_write  # noqa: E402
+import jaxpix as jp
+from jaxpix.analysis import fig9
+from jaxpix.analysis.analyze import AnalyzeSettings, analyze
+from jaxpix.analysis.animation import animate_run
+from jaxpix.files import atomic_write, figure, json_ready, save_figure, write_json
 
 DEMO_CASES = (("downtown", "red"), ("harbour", "blue"))
 
@@ -93,7 +87,7 @@ def demo(
 
     summary = {"fig9": rows, "analysis": report, "timings": timings}
     summary = json_ready(summary)
-    atomic_write(out / "demo.json", lambda p: Path(p).write_text(json.dumps(summary, indent=1)))
+    write_json(out / "demo.json", summary, indent=1)
     atomic_write(out / "report.md", lambda p: Path(p).write_text(_markdown(summary, duration)))
     return summary
 
@@ -102,7 +96,7 @@ def _sweep_heatmap(npz: Path, path: Path, settings: AnalyzeSettings) -> None:
     d = np.load(npz)
     n2, n3 = settings.grid
     err = np.where(d["collided"], np.nan, d["steady_state_error_m"]).reshape(n2, n3)
-    fig, ax = plt.subplots(figsize=(6, 4.5))
+    fig, ax = figure(figsize=(6, 4.5))
     im = ax.imshow(
         err.T, origin="lower", aspect="auto", cmap="coolwarm",
         extent=[*settings.x2_range, *settings.x3_range],
@@ -112,8 +106,7 @@ def _sweep_heatmap(npz: Path, path: Path, settings: AnalyzeSettings) -> None:
     ax.set_ylabel("initial x3 = v̄ - v2 (m/s)")
     ax.set_title(f"learned loop, s̄ = {settings.sbar:g} m, {settings.street}", fontsize=9)
     fig.tight_layout()
-    atomic_write(path, lambda t: fig.savefig(t, format="png", dpi=100))
-    plt.close(fig)
+    save_figure(path, fig)
 
 
 def _markdown(s: dict, duration: float) -> str:

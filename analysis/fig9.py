@@ -11,7 +11,7 @@ Two scenarios (``SCENARIOS``):
 * ``road``: the road-speed plant, the leader on its cruise throttle from t = 0 to 13.3 m/s;
   60 s at 40 frames per second.
 
-    python -m analysis.fig9 [-o DIR] [--scenario seed|road] [--references oracle,learned]
+    python -m jaxpix.analysis.fig9 [-o DIR] [--scenario seed|road] [--references oracle,learned]
 
 Writes ``fig9.json``, ``fig9.md`` (table) and ``fig9.png`` (spacing against time). Each
 (reference, controller) pair is one vmapped, jitted run over all cases. Per run, over the
@@ -26,22 +26,16 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 from pathlib import Path
 
 import jax
 import jax.numpy as jnp
-import matplotlib
+import numpy as np
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-import jaxpix as jp  # noqa: E402
-from analysis.runs import json_ready  # noqa: E402
-from jaxpix.closedloop import check_inputs  # noqa: E402
-from jaxpix.images import atomic_write  # noqa: E402
-from jaxpix.stability import nearest_root  # noqa: E402
+import jaxpix as jp
+from jaxpix.closedloop import check_inputs
+from jaxpix.files import atomic_write, figure, save_figure, write_json
+from jaxpix.stability import nearest_root
 
 
 @dataclasses.dataclass(frozen=True)
@@ -79,7 +73,7 @@ def _residuals(scene, dyn, ctrl, ref, s_grid):
 
     def residual(s):
         x = dyn.error_state(jp.InitialState(s, dyn.vbar, dyn.vbar))
-        return dyn.applied(ctrl.output(scene, dyn, ref, x, 0.0))
+        return dyn.applied(ctrl(jp.observe(scene, dyn, ref, x, 0.0, 1.0)))
 
     return jax.vmap(residual)(s_grid)
 
@@ -179,56 +173,63 @@ def run(
         refs["learned"] = jp.LearnedReference(synth.check(camera), background="synth")
     rows, curves = [], []
     jobs = [(r, k) for r in references for k in controllers]
+    batch = (scenes, dyns, init, combos)
     for ref_name, kind in tqdm(jobs, desc=f"fig9 {scenario.name}", unit="run set",
                                disable=not progress):  # fmt: skip
-        ref = refs[ref_name]
-        ctrl = jp.PixelController(jp.PAPER_GAIN, kind)
-        check_inputs(  # once, on concrete values, outside jit
-            jp.Scene(camera, jp.get_street(cases[0][0]), jp.get_leader(cases[0][1])),
-            scenario.dynamics(sbars[0]), ctrl, jp.InitialState(scenario.s0), cfg, ref,
-        )  # fmt: skip
-
-        def one(scene, dyn, x, ref=ref, ctrl=ctrl):
-            return jp.simulate(scene, dyn, ctrl, x, reference=ref, config=cfg)
-
-        axes = (jp.Scene(None, 0, 0), 0, 0)  # one camera for all cases
-        trajs = jax.jit(jax.vmap(one, in_axes=axes))(scenes, dyns, init.broadcast())
-        for i, (street, colour, sbar) in enumerate(combos):
-            scene_i = jp.Scene(camera, jp.get_street(street), jp.get_leader(colour))
-            dyn_i = scenario.dynamics(sbar)
-            s_eq = equilibrium_spacing(scene_i, dyn_i, ctrl, np.linspace(4.0, 80.0, 305), ref)
-            t, s = np.asarray(trajs.t[i]), np.asarray(trajs.spacing[i])
-            stats = window_stats(t, s, trajs.u[i], sbar, float(dyn_i.force_max),
-                                 scenario.window, scenario.stop, v2=trajs.v2[i])  # fmt: skip
-            rows.append(
-                {
-                    "scenario": scenario.name,
-                    "reference": ref_name,
-                    "controller": kind,
-                    "street": street,
-                    "colour": colour,
-                    "split": _split(street, colour),
-                    "sbar_m": sbar,
-                    **stats,
-                    "equilibrium_spacing_m": s_eq,
-                    "collided": bool(trajs.collided[i]),
-                    "t_collision_s": float(trajs.t_collision[i]),
-                }
-            )
-            curves.append((ref_name, kind, street, colour, sbar, t, s))
+        r, c = _run_set(scenario, camera, cfg, batch, cases, sbars, ref_name, refs[ref_name], kind)
+        rows += r
+        curves += c
     _compare_to_oracle(rows, curves)
+    _write(out, rows, curves, sbars, controllers, scenario)
+    return rows
+
+
+def _run_set(scenario, camera, cfg, batch, cases, sbars, ref_name, ref, kind):
+    """Every case at every s̄ with one reference and one error image, vmapped as one program:
+    the table rows and the spacing curves."""
+    scenes, dyns, init, combos = batch
+    ctrl = jp.PixelController(jp.PAPER_GAIN, kind)
+    check_inputs(  # once, on concrete values, outside jit
+        jp.Scene(camera, jp.get_street(cases[0][0]), jp.get_leader(cases[0][1])),
+        scenario.dynamics(sbars[0]), ctrl, jp.InitialState(scenario.s0), cfg, ref,
+    )  # fmt: skip
+
+    def one(scene, dyn, x):
+        return jp.simulate(scene, dyn, ctrl, x, reference=ref, config=cfg)
+
+    axes = (jp.Scene(None, 0, 0), 0, 0)  # one camera for all cases
+    trajs = jax.jit(jax.vmap(one, in_axes=axes))(scenes, dyns, init.broadcast())
+    rows, curves = [], []
+    for i, (street, colour, sbar) in enumerate(combos):
+        scene_i = jp.Scene(camera, jp.get_street(street), jp.get_leader(colour))
+        dyn_i = scenario.dynamics(sbar)
+        s_eq = equilibrium_spacing(scene_i, dyn_i, ctrl, np.linspace(4.0, 80.0, 305), ref)
+        t, s = np.asarray(trajs.t[i]), np.asarray(trajs.spacing[i])
+        stats = window_stats(t, s, trajs.u[i], sbar, float(dyn_i.force_max),
+                             scenario.window, scenario.stop, v2=trajs.v2[i])  # fmt: skip
+        rows.append({
+            "scenario": scenario.name, "reference": ref_name, "controller": kind,
+            "street": street, "colour": colour, "split": _split(street, colour), "sbar_m": sbar,
+            **stats,
+            "equilibrium_spacing_m": s_eq,
+            "collided": bool(trajs.collided[i]),
+            "t_collision_s": float(trajs.t_collision[i]),
+        })  # fmt: skip
+        curves.append((ref_name, kind, street, colour, sbar, t, s))
+    return rows, curves
+
+
+def _write(out: Path, rows, curves, sbars, controllers, scenario) -> None:
+    """fig9.png, fig9.json, fig9.md and the spacing curves (fig9_spacing.npz)."""
     out.mkdir(parents=True, exist_ok=True)
     _plot(curves, out / "fig9.png", sbars, controllers, scenario)
-    atomic_write(
-        out / "fig9.json", lambda t: Path(t).write_text(json.dumps(json_ready(rows), indent=2))
-    )
+    write_json(out / "fig9.json", rows, indent=2)
     # the spacing curves themselves, one row per table row, at the frame times
     curves_s = np.stack([c[6] for c in curves]).astype(np.float32)
     atomic_write(out / "fig9_spacing.npz",
                  lambda f: np.savez_compressed(f, t=curves[0][5], spacing=curves_s))  # fmt: skip
     table = markdown(rows)
     atomic_write(out / "fig9.md", lambda t: Path(t).write_text(table))
-    return rows
 
 
 def _compare_to_oracle(rows, curves) -> None:
@@ -245,7 +246,7 @@ def _compare_to_oracle(rows, curves) -> None:
 
 
 def _plot(curves, path, sbars, controllers, scenario):
-    fig, axes = plt.subplots(
+    fig, axes = figure(
         len(controllers), len(sbars), figsize=(5.5 * len(sbars), 3.6 * len(controllers)),
         sharex=True, squeeze=False,
     )  # fmt: skip
@@ -272,8 +273,7 @@ def _plot(curves, path, sbars, controllers, scenario):
         ax.set_ylabel("spacing (m)")
     axes[0, -1].legend(fontsize=7, loc="best")
     fig.tight_layout()
-    atomic_write(path, lambda t: fig.savefig(t, format="png", dpi=100))
-    plt.close(fig)
+    save_figure(path, fig)
 
 
 KEYS = (

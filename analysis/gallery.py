@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -13,7 +12,8 @@ from tqdm.auto import tqdm
 
 import jaxpix as jp
 from jaxpix.errors import check_range
-from jaxpix.images import atomic_write, contact_sheet
+from jaxpix.files import atomic_write, write_json
+from jaxpix.images import contact_sheet
 
 SPACINGS = (5.0, 10.0, 20.0, 30.0, 40.0)
 
@@ -69,5 +69,5 @@ def gallery(
         "position_m": position,
         "image": png.name,
     }
-    atomic_write(out / "gallery.json", lambda tmp: Path(tmp).write_text(json.dumps(meta, indent=2)))
+    write_json(out / "gallery.json", meta, indent=2)
     return png

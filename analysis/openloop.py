@@ -10,7 +10,7 @@ For each (street, colour, camera position) case and each s̄, over observation s
   With a scalar K its sign does not matter; the distance from s̄ is the loop's steady-state
   error when the feedforward holds the cruise force.
 
-    python -m analysis.openloop [--checkpoint DIR] [-o DIR]
+    python -m jaxpix.analysis.openloop [--checkpoint DIR] [-o DIR]
 
 writes ``openloop.json``, ``openloop.md`` and the figures ``views_fixed_sbar.png`` (the paper's
 Figs. 5-6: camera and synthesized views for one s̄ across streets), ``views_across_sbar.png``
@@ -21,22 +21,17 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 from pathlib import Path
 
 import jax
 import jax.numpy as jnp
-import matplotlib
+import numpy as np
+from tqdm.auto import tqdm
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from tqdm.auto import tqdm  # noqa: E402
-
-import jaxpix as jp  # noqa: E402
-from analysis.runs import json_ready  # noqa: E402
-from jaxpix.images import atomic_write, contact_sheet  # noqa: E402
-from jaxpix.quality import (  # noqa: E402
+import jaxpix as jp
+from jaxpix.files import atomic_write, figure, json_ready, save_figure, write_json
+from jaxpix.images import contact_sheet, psnr
+from jaxpix.quality import (
     KINDS,
     Case,
     ControlCurves,
@@ -44,7 +39,7 @@ from jaxpix.quality import (  # noqa: E402
     control_metrics,
     epsilon2,
 )
-from jaxpix.stability import nearest_root  # noqa: E402
+from jaxpix.stability import nearest_root
 
 SBARS = (10.0, 15.0, 20.0, 25.0, 30.0)
 TRAINED_SBARS = (10.0, 20.0, 30.0)
@@ -90,10 +85,6 @@ def _views(camera, synth: jp.Synthesizer):
     return run
 
 
-def _psnr(mse):
-    return 10.0 * np.log10(1.0 / np.maximum(mse, 1e-12))
-
-
 def evaluate(
     synth: jp.Synthesizer,
     *,
@@ -120,8 +111,10 @@ def evaluate(
         for b, sbar in enumerate(sb):
             err = hat[b] - ybar[b]
             copy = y - ybar[b]
-            u_plain = (hat[b] - y).mean(axis=(1, 2, 3))
-            u_gen = (np.abs(y - bg) - np.abs(hat[b] - bg)).mean(axis=(1, 2, 3))
+            u_plain, u_gen = (
+                np.asarray(jp.error_image(kind, hat[b], y, bg)).mean(axis=(1, 2, 3))
+                for kind in (jp.ErrorKind.PLAIN, jp.ErrorKind.GENERALIZED)
+            )
             eq_p = nearest_root(s_grid, u_plain, float(sbar))
             eq_g = nearest_root(s_grid, u_gen, float(sbar))
             rows.append(
@@ -130,9 +123,9 @@ def evaluate(
                     "sbar_m": float(sbar),
                     "trained_sbar": bool(float(sbar) in TRAINED_SBARS),
                     "l1": float(np.abs(err).mean()),
-                    "psnr_db": float(_psnr((err**2).mean(axis=(1, 2, 3))).mean()),
+                    "psnr_db": float(psnr(hat[b], ybar[b][None], axis=(1, 2, 3)).mean()),
                     "copy_l1": float(np.abs(copy).mean()),
-                    "copy_psnr_db": float(_psnr((copy**2).mean(axis=(1, 2, 3))).mean()),
+                    "copy_psnr_db": float(psnr(y, ybar[b][None], axis=(1, 2, 3)).mean()),
                     "equilibrium_plain_m": eq_p,
                     "equilibrium_generalized_m": eq_g,
                     "rel_error_plain": None if eq_p is None else abs(eq_p - sbar) / sbar,
@@ -235,7 +228,7 @@ def figures(
 
 
 def plot_curves(raw: dict, path: Path, keys) -> Path:
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4), sharex=True)
+    fig, axes = figure(1, 2, figsize=(11, 4), sharex=True)
     for key in keys:
         if key not in raw["curves"]:
             continue
@@ -250,8 +243,7 @@ def plot_curves(raw: dict, path: Path, keys) -> Path:
         ax.set_xlabel("spacing s (m)")
     axes[0].legend(fontsize=8)
     fig.tight_layout()
-    atomic_write(path, lambda tmp: fig.savefig(tmp, format="png", dpi=110))
-    plt.close(fig)
+    save_figure(path, fig, dpi=110)
     return path
 
 
@@ -346,7 +338,7 @@ def plot_control(curves: ControlCurves, path: Path, picks) -> Path:
     """-u(s) (the follower force the controller asks for, N): learned (solid) against exact
     (dotted), generalized error, one panel per s̄, for the cases in ``picks``."""
     n = len(curves.sbars)
-    fig, axes = plt.subplots(1, n, figsize=(3.4 * n, 3.4), sharey=True, squeeze=False)
+    fig, axes = figure(1, n, figsize=(3.4 * n, 3.4), sharey=True, squeeze=False)
     for j, sbar in enumerate(curves.sbars):
         ax = axes[0, j]
         for c, i in enumerate(picks):
@@ -363,8 +355,7 @@ def plot_control(curves: ControlCurves, path: Path, picks) -> Path:
     axes[0, 0].set_ylabel("follower force -u (N); dotted: exact")
     axes[0, -1].legend(fontsize=7)
     fig.tight_layout()
-    atomic_write(path, lambda tmp: fig.savefig(tmp, format="png", dpi=100))
-    plt.close(fig)
+    save_figure(path, fig)
     return path
 
 
@@ -391,7 +382,7 @@ def control_report(synth: jp.Synthesizer, out: Path, *, quick: bool = False,
     plot_control(curves, out / "control_curves_learned.png", picks)
     report = json_ready({"eps2_s10_N": eps2, "eps2_region_x2_m": EPS2_REGION,
                          "summary": summary, "targets": targets, "rows": rows})  # fmt: skip
-    atomic_write(out / "control.json", lambda t: Path(t).write_text(json.dumps(report, indent=1)))
+    write_json(out / "control.json", report, indent=1)
     md = control_markdown(summary, targets)
     atomic_write(out / "control.md", lambda t: Path(t).write_text(md))
     return report
@@ -417,7 +408,7 @@ def run(out_dir, *, checkpoint=None, quick: bool = False, progress: bool = True)
         {"checkpoint": jp.checkpoint_info(checkpoint), "summary": summary, "rows": rows,
          "control": {k: control[k] for k in ("eps2_s10_N", "summary", "targets")}}
     )  # fmt: skip
-    atomic_write(out / "openloop.json", lambda t: Path(t).write_text(json.dumps(report, indent=1)))
+    write_json(out / "openloop.json", report, indent=1)
     atomic_write(out / "openloop.md", lambda t: Path(t).write_text(table))
     return report
 

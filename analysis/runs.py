@@ -6,47 +6,18 @@ from __future__ import annotations
 import csv
 import dataclasses
 import io
-import json
-import math
 import time
 from pathlib import Path
 
 import jax
-import matplotlib
+import numpy as np
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-import jaxpix as jp  # noqa: E402
-from jaxpix.dynamics import parse_profile  # noqa: E402
-from jaxpix.images import atomic_write  # noqa: E402
-from jaxpix.stability import summary_dict  # noqa: E402
-
-
-def json_ready(v):
-    """JSON-safe: non-finite floats become None, numpy scalars and arrays become lists."""
-    if isinstance(v, dict):
-        return {k: json_ready(x) for k, x in v.items()}
-    if isinstance(v, list | tuple):
-        return [json_ready(x) for x in v]
-    if isinstance(v, np.ndarray):
-        return json_ready(v.tolist())
-    if isinstance(v, np.generic):
-        v = v.item()
-    if isinstance(v, float) and not math.isfinite(v):
-        return None
-    return v
-
-
-def _write_text(path: Path, text: str) -> Path:
-    return atomic_write(path, lambda tmp: Path(tmp).write_text(text))
-
-
-def _write_fig(path: Path, fig) -> Path:
-    atomic_write(path, lambda tmp: fig.savefig(tmp, format="png", dpi=110))
-    plt.close(fig)
-    return path
+import jaxpix as jp
+from jaxpix.dynamics import parse_profile
+from jaxpix.errors import as_enum
+from jaxpix.files import figure, save_figure, write_json, write_text
+from jaxpix.reference import ReferenceKind, make_reference
+from jaxpix.stability import summary_dict
 
 
 @dataclasses.dataclass(frozen=True)
@@ -57,9 +28,9 @@ class LoopSettings:
     sbar: float = 20.0
     duration: float = 60.0
     fps: float = 40.0
-    mode: str = "sampled"
-    background: str = "moving"
-    controller: str = "plain"
+    mode: jp.Mode = jp.Mode.SAMPLED
+    background: jp.CameraMotion = jp.CameraMotion.MOVING
+    controller: jp.ErrorKind = jp.ErrorKind.PLAIN
     gain: float = jp.PAPER_GAIN
     street: str | int = "downtown"
     leader: str = "red"
@@ -67,15 +38,26 @@ class LoopSettings:
     height: int = 64
     feedforward: bool = False
     gain_file: str | None = None  # a tuned gain (jaxpix tune -o DIR: DIR/gain), replaces gain
-    reference: str = "oracle"  # or "learned" (the synthesizer; its size sets the camera's)
+    reference: ReferenceKind = ReferenceKind.ORACLE  # learned: its size sets the camera's
     checkpoint: str | None = None
     plant: str = "road"  # or "seed" (jaxpix.Plant)
     leader_profile: str = "cruise"  # jaxpix.LeaderProfile.parse: cruise, seed, brake:T:D, ...
 
+    def __post_init__(self):
+        for name, cls in (("mode", jp.Mode), ("background", jp.CameraMotion),
+                          ("controller", jp.ErrorKind), ("reference", ReferenceKind)):  # fmt: skip
+            object.__setattr__(self, name, as_enum(cls, getattr(self, name), name))
+
     def build(self):
         """``(scene, dynamics, controller, config)``, checked (one-line errors)."""
         camera = jp.Camera(width=self.width, height=self.height).check()
-        scene = jp.Scene(camera, jp.get_street(self.street), jp.get_leader(self.leader).check())
+        leader = jp.get_leader(self.leader)
+        if leader is None:
+            raise jp.JaxpixError(
+                f"a closed loop needs a leading car, not {self.leader!r}; give a leader colour: "
+                + ", ".join(jp.LEADER_COLOURS)
+            )
+        scene = jp.Scene(camera, jp.get_street(self.street), leader.check())
         dyn = self.dynamics()
         if self.gain_file:
             from jaxpix.gains import load_gain
@@ -99,11 +81,7 @@ class LoopSettings:
         ).check()
 
     def make_reference(self):
-        if self.reference == "oracle":
-            return jp.OracleReference()
-        if self.reference == "learned":
-            return jp.LearnedReference(jp.load_synthesizer(self.checkpoint))
-        raise jp.JaxpixError(f"unknown reference {self.reference!r}; use oracle or learned")
+        return make_reference(self.reference, self.checkpoint)
 
     def to_dict(self) -> dict:
         return {**dataclasses.asdict(self), "street": str(self.street)}
@@ -111,7 +89,7 @@ class LoopSettings:
 
 def plot_trajectory(traj, sbar: float, title: str):
     t = np.asarray(traj.t)
-    fig, axes = plt.subplots(3, 1, figsize=(7, 7), sharex=True)
+    fig, axes = figure(3, 1, figsize=(7, 7), sharex=True)
     axes[0].plot(t, np.asarray(traj.spacing), label="spacing s")
     axes[0].axhline(sbar, color="k", ls="--", lw=1, label="desired s̄")
     axes[0].set_ylabel("spacing (m)")
@@ -157,12 +135,12 @@ def simulate_run(
         strict=True,
     ):
         w.writerow([f"{v:.6g}" for v in row])
-    _write_text(out / "trajectory.csv", buf.getvalue())
+    write_text(out / "trajectory.csv", buf.getvalue())
     title = (
         f"{st.controller} controller, s̄ = {st.sbar:g} m, {st.street} / {st.leader}, "
         f"{st.width}x{st.height}"
     )
-    _write_fig(out / "trajectory.png", plot_trajectory(traj, st.sbar, title))
+    save_figure(out / "trajectory.png", plot_trajectory(traj, st.sbar, title), dpi=110)
     summary = summary_dict(jp.summarize(traj, dyn.sbar))
     summary |= {
         "wall_time_s": wall,
@@ -170,7 +148,7 @@ def simulate_run(
         "final_spacing_m": float(traj.spacing[-1]),
         "settings": {**st.to_dict(), "s0_m": s0, "v1_0_mps": v1_0, "v2_0_mps": v2_0},
     }
-    _write_text(out / "summary.json", json.dumps(summary, indent=2))
+    write_json(out / "summary.json", summary, indent=2)
     return summary
 
 
@@ -221,8 +199,8 @@ def sweep_run(
         "runs": per,
         "settings": {**st.to_dict(), "x1": x1},
     }
-    _write_text(out / "sweep.json", json.dumps(result))
-    fig, ax = plt.subplots(figsize=(6, 5))
+    write_json(out / "sweep.json", result, indent=None)
+    fig, ax = figure(figsize=(6, 5))
     shown = np.where(ok, bound, np.nan)
     im = ax.imshow(
         shown.T,
@@ -242,5 +220,5 @@ def sweep_run(
     ax.set_ylabel("x3(0) = v̄ − v2(0) (m/s)")
     ax.set_title(f"{st.controller}, s̄ = {st.sbar:g} m, {st.duration:g} s, {st.street}/{st.leader}")
     fig.tight_layout()
-    _write_fig(out / "sweep.png", fig)
+    save_figure(out / "sweep.png", fig, dpi=110)
     return aggregate

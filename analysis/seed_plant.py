@@ -1,7 +1,7 @@
 """The ``seed`` plant: eq. (1)'s first-order leader model fitted to the leader's speed in the
 seed paper's CARLA runs (throttle 0.2, from rest; the authors' logs).
 
-    python -m analysis.seed_plant [-o docs/seed_plant]
+    python -m jaxpix.analysis.seed_plant [-o docs/seed_plant]
 
 Model class: ``m1 dv1/dt = f1 - alpha1 v1`` with ``f1`` constant, the leader's row of eq. (1),
 so ``v1(t) = vbar (1 - exp(-t / tau))`` from its start, ``tau = m1 / alpha1``. Least squares
@@ -17,11 +17,7 @@ import argparse
 import json
 from pathlib import Path
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+import numpy as np
 
 # The leader's logged speed, seconds after it starts (1.5 s into the run), m/s.
 LOG_T = np.array([0.0, 0.5, 1.5, 2.5, 3.5, 6.5, 8.5, 18.0, 60.0])
@@ -69,14 +65,14 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("-o", "--output", default="docs/seed_plant")
     args = ap.parse_args()
-    from jaxpix.images import atomic_write
+    from jaxpix.files import figure, save_figure, write_json
 
     out = Path(args.output)
     result = fit()
     t, v1 = simulated_leader()
     result["simulated_speed_at_log_times_mps"] = np.interp(LOG_T + START_S, t, v1).tolist()
     out.mkdir(parents=True, exist_ok=True)
-    fig, axes = plt.subplots(1, 2, figsize=(11, 3.8))
+    fig, axes = figure(1, 2, figsize=(11, 3.8))
     tt = np.linspace(0, 65, 400)
     model = result["vbar_mps"] * (1 - np.exp(-tt / result["tau_s"]))
     for ax, xmax in zip(axes, (12.0, 65.0), strict=True):
@@ -93,10 +89,8 @@ def main() -> None:
         f"{result['max_abs_residual_mps']:.3f} m/s", fontsize=9,
     )  # fmt: skip
     fig.tight_layout()
-    atomic_write(out / "seed_plant.png", lambda p: fig.savefig(p, format="png", dpi=100))
-    atomic_write(
-        out / "seed_plant.json", lambda p: Path(p).write_text(json.dumps(result, indent=2))
-    )
+    save_figure(out / "seed_plant.png", fig)
+    write_json(out / "seed_plant.json", result, indent=2)
     print(json.dumps({k: v for k, v in result.items() if k != "points"}, indent=2))
 
 

@@ -15,29 +15,26 @@ import time
 from pathlib import Path
 
 import jax
-import matplotlib
+import numpy as np
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-import jaxpix as jp  # noqa: E402
-from analysis.runs import json_ready  # noqa: E402
-from jaxpix.checkpoints import latest_step  # noqa: E402
-from jaxpix.dynamics import parse_profile  # noqa: E402
-from jaxpix.gains import ScalarGain, initial_gain, save_gain  # noqa: E402
-from jaxpix.images import atomic_write  # noqa: E402
-from jaxpix.tuning import CostConfig, evaluate, make_episodes, tune  # noqa: E402
+import jaxpix as jp
+from jaxpix.checkpoints import latest_step
+from jaxpix.dynamics import parse_profile
+from jaxpix.errors import as_enum
+from jaxpix.files import figure, json_ready, save_figure, write_json
+from jaxpix.gains import ScalarGain, initial_gain, save_gain
+from jaxpix.reference import ReferenceKind, make_reference
+from jaxpix.tuning import CostConfig, TuneOptions, evaluate, make_episodes, tune
 
 HELDOUT_COLOURS = ("white", "black", "green")
 
 
 @dataclasses.dataclass(frozen=True)
 class TuneSettings:
-    param: str = "scalar"
+    param: jp.GainKind = jp.GainKind.SCALAR
     steps: int = 30
     lr: float = 0.05
-    reference: str = "learned"  # or "oracle"
+    reference: ReferenceKind = ReferenceKind.LEARNED
     duration: float = 15.0
     fps: float = 10.0
     n_train: int = 8
@@ -50,21 +47,19 @@ class TuneSettings:
     plant: str = "road"  # or "seed" (jaxpix.Plant)
     leader_profile: str = "cruise"  # jaxpix.LeaderProfile.parse
 
+    def __post_init__(self):
+        object.__setattr__(self, "param", as_enum(jp.GainKind, self.param, "gain parametrization"))
+        object.__setattr__(self, "reference", as_enum(ReferenceKind, self.reference, "reference"))
+        TuneOptions(steps=self.steps, lr=self.lr)  # bad steps or lr fail here, before any output
+
     def dynamics(self) -> jp.CarFollowing:
         profile = parse_profile(self.leader_profile)
         return jp.plant(self.plant, feedforward=True, profile=profile).check()
 
 
 def _setup(cfg: TuneSettings):
-    if cfg.reference == "learned":
-        synth = jp.load_synthesizer(cfg.checkpoint)
-        size = synth.config.size
-        ref = jp.LearnedReference(synth, background="synth")
-    elif cfg.reference == "oracle":
-        size = cfg.size or 64
-        ref = jp.OracleReference()
-    else:
-        raise jp.JaxpixError(f"unknown reference {cfg.reference!r}; use learned or oracle")
+    ref = make_reference(cfg.reference, cfg.checkpoint)
+    size = ref.synth.config.size if cfg.reference is ReferenceKind.LEARNED else cfg.size or 64
     camera = jp.Camera(width=size, height=size)
     key = jax.random.key(cfg.seed)
     k1, k2, k3 = jax.random.split(key, 3)
@@ -94,9 +89,10 @@ def run_tune(out_dir, settings: TuneSettings | None = None, progress: bool = Tru
     # a run started again on the same directory resumes from out/state (the step count may
     # grow; every other setting must match)
     run_meta = {k: v for k, v in dataclasses.asdict(cfg).items() if k != "steps"}
+    opts = TuneOptions(steps=cfg.steps, lr=cfg.lr)
     result = tune(gain0, camera, train, val, reference=ref, sim=sim, cost=cost, dyn=dyn,
-                  steps=cfg.steps, lr=cfg.lr, on_improve=save, progress=progress,
-                  state_dir=out / "state", state_meta=run_meta)  # fmt: skip
+                  options=opts, on_improve=save, progress=progress, state_dir=out / "state",
+                  state_meta=run_meta)  # fmt: skip
     tune_s = time.perf_counter() - t_tune
     # the baselines under the same evaluation: the paper's K, and the best scalar on the
     # tuning batch from a 1-D grid
@@ -126,12 +122,12 @@ def run_tune(out_dir, settings: TuneSettings | None = None, progress: bool = Tru
     })  # fmt: skip
     _plot_curve(result.history, out / "learning_curve.png")
     _plot_map(result.gain, camera, out / "gain_map.png")
-    atomic_write(out / "tune.json", lambda t: Path(t).write_text(json.dumps(report, indent=1)))
+    write_json(out / "tune.json", report, indent=1)
     return report
 
 
 def _plot_curve(history, path):
-    fig, ax = plt.subplots(figsize=(6, 4))
+    fig, ax = figure(figsize=(6, 4))
     tr = [(h["step"], h["cost"]) for h in history if "cost" in h]
     va = [(h["step"], h["val_cost"]) for h in history if "val_cost" in h]
     if tr:
@@ -142,21 +138,19 @@ def _plot_curve(history, path):
     ax.set_yscale("log")
     ax.legend()
     fig.tight_layout()
-    atomic_write(path, lambda t: fig.savefig(t, format="png", dpi=100))
-    plt.close(fig)
+    save_figure(path, fig)
 
 
 def _plot_map(gain, camera, path):
     k = np.broadcast_to(np.asarray(gain.gain_map(camera)), camera.shape)
-    fig, axes = plt.subplots(1, 3, figsize=(10, 3.4))
+    fig, axes = figure(1, 3, figsize=(10, 3.4))
     for c, ax in enumerate(axes):
         im = ax.imshow(k[..., c], cmap="viridis")
         ax.set_title(f"K, channel {'RGB'[c]}")
         ax.axis("off")
         fig.colorbar(im, ax=ax, fraction=0.046)
     fig.tight_layout()
-    atomic_write(path, lambda t: fig.savefig(t, format="png", dpi=100))
-    plt.close(fig)
+    save_figure(path, fig)
 
 
 def markdown(report: dict) -> str:

@@ -13,6 +13,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxpix import layers
 from jaxpix import synthesizer as syn
 
 
@@ -42,17 +43,17 @@ def main() -> None:
         x = jax.random.normal(key, (n, h, h, cin))
         w = jax.random.normal(key, (4, 4, cin, cout)) * 0.05
         b = jnp.zeros((cout,))
-        plain = _median_ms(jax.jit(syn.conv_transpose_plain), x, w, b)
-        for name, form in (("sub-pixel", syn.conv_transpose_subpixel),
-                           ("phases", syn.conv_transpose_phases)):  # fmt: skip
+        plain = _median_ms(jax.jit(layers.conv_transpose_plain), x, w, b)
+        for name, form in (("sub-pixel", layers.conv_transpose_subpixel),
+                           ("phases", layers.conv_transpose_phases)):  # fmt: skip
             fast = _median_ms(jax.jit(form), x, w, b)
             rows.append((f"transposed conv {h}->{2 * h}, {cin}->{cout}, {name}", plain, fast))
     for cin, cout in ((3, 4), (4, 2)):  # the full-resolution first and last layers
         x = jax.random.normal(key, (n, args.size, args.size, cin))
         w = jax.random.normal(key, (3, 3, cin, cout)) * 0.1
         b = jnp.zeros((cout,))
-        xla = jax.jit(lambda x, w, b: syn.conv(x, w, b, 1, 1, fast=False))
-        fused = jax.jit(lambda x, w, b: syn.conv(x, w, b, 1, 1, fast=True))
+        xla = jax.jit(lambda x, w, b: layers.conv(x, w, b, 1, 1, fast=False))
+        fused = jax.jit(lambda x, w, b: layers.conv(x, w, b, 1, 1, fast=True))
         name = f"conv 3x3 {cin}->{cout} at {args.size}px: XLA vs fused"
         rows.append((name, _median_ms(xla, x, w, b), _median_ms(fused, x, w, b)))
     for h, cin, cout in ((64, 4, 8), (32, 8, 16)):  # encoder layers, value and gradient
@@ -61,7 +62,7 @@ def main() -> None:
         b = jnp.zeros((cout,))
 
         def grad(fast, b=b):
-            f = lambda a, k: jnp.sum(syn.conv(a, k, b, 2, 1, fast=fast) ** 2)  # noqa: E731
+            f = lambda a, k: jnp.sum(layers.conv(a, k, b, 2, 1, fast=fast) ** 2)  # noqa: E731
             return jax.jit(jax.grad(f, argnums=(0, 1)))
 
         rows.append((f"stride-2 conv {h}->{h // 2}, {cin}->{cout}, gradient",
@@ -69,12 +70,12 @@ def main() -> None:
     x = jax.random.normal(key, (n, 2, 2, 1024))
     w = jax.random.normal(key, (4, 4, 1024, 2048)) * 0.01
     b = jnp.zeros((2048,))
-    conv = jax.jit(lambda x, w, b: syn.conv(x, w, b, 2, 1))
+    conv = jax.jit(lambda x, w, b: layers.conv(x, w, b, 2, 1))
     rows.append(
         (
             "bottleneck conv 2->1, 1024->2048",
             _median_ms(conv, x, w, b),
-            _median_ms(jax.jit(syn.bottleneck_conv_dense), x, w, b),
+            _median_ms(jax.jit(layers.bottleneck_conv_dense), x, w, b),
         )
     )
     cfg = syn.SynthConfig(size=args.size, width_mult=args.mult)

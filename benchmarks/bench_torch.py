@@ -22,8 +22,8 @@ import numpy as np
 import optax
 
 import jaxpix as jp
-from train.loop import CONFIGS
-from train.trainer import init_state, make_train_step
+from jaxpix.train.loop import CONFIGS
+from jaxpix.train.trainer import init_state, make_train_step
 
 
 def torch_model(config: jp.SynthConfig):

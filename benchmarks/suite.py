@@ -35,7 +35,7 @@ from tqdm.auto import tqdm
 
 import jaxpix as jp
 from benchmarks.bench_torch import median_seconds
-from jaxpix.images import atomic_write
+from jaxpix.files import atomic_write
 
 _PAPER_K = np.float32(jp.PAPER_GAIN)
 
@@ -118,7 +118,7 @@ class Problem:
 
 def make_problem(cfg: BenchSettings) -> Problem:
     if cfg.quick:
-        from train.loop import CONFIGS
+        from jaxpix.train.loop import CONFIGS
 
         sc = CONFIGS["tiny"]
         from jaxpix.synthesizer import FlowNet
@@ -193,7 +193,7 @@ def bench_frame(p: Problem, cfg: BenchSettings) -> tuple[list[dict], dict]:
     ybar, y0 = synth(ys, sbar), synth(ys, s0)
 
     def control(ybar, y, y0):
-        return jax.vmap(lambda a, c, d: p.ctrl(dyn.force_max, a, c, d))(ybar, y, y0)
+        return jax.vmap(lambda a, c, d: p.ctrl.force(dyn.force_max, a, c, d))(ybar, y, y0)
 
     control = jax.jit(control)
     us = control(ybar, ys, y0)
@@ -281,7 +281,7 @@ def python_stages(p: Problem):
     return {
         "render": jax.jit(lambda s, q: jp.render(cam, scene.street, scene.leader, s, q)),
         "synth": jax.jit(lambda y, s: p.synth(y, s)),
-        "control": jax.jit(lambda a, y, b: p.ctrl(dyn.force_max, a, y, b)),
+        "control": jax.jit(lambda a, y, b: p.ctrl.force(dyn.force_max, a, y, b)),
         "step": jax.jit(step),
     }
 

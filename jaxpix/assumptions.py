@@ -20,9 +20,9 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxpix.camera import Camera
-from jaxpix.control import PAPER_GAIN
+from jaxpix.control import PAPER_GAIN, ErrorKind, error_image, force_error
 from jaxpix.dynamics import CarFollowing
-from jaxpix.errors import JaxpixError
+from jaxpix.errors import JaxpixError, as_enum
 from jaxpix.renderer import draw_leader, render_background
 from jaxpix.scene import Leader, Street, stack
 
@@ -87,21 +87,21 @@ def error_curves(
             bg = render_background(camera, street, position)
             ybar = draw_leader(camera, leader, sbar, bg)[0]
             ys = jax.vmap(lambda s: draw_leader(camera, leader, s, bg)[0])(jnp.asarray(s_grid))
-            h = ybar - ys
-            hg = jnp.abs(ys - bg) - jnp.abs(ybar - bg)
+            h = error_image(ErrorKind.PLAIN, ybar, ys, bg)
+            hg = error_image(ErrorKind.GENERALIZED, ybar, ys, bg)
             out = {"h": h, "hg": hg}
             if synth is not None:
                 hat = synth.batch(ys, jnp.full(ys.shape[0], sbar, ys.dtype))
                 y0 = synth.batch(ys, jnp.full(ys.shape[0], s0, ys.dtype))
-                out["hat"] = hat - ys
-                out["hatg"] = jnp.abs(ys - y0) - jnp.abs(hat - y0)
+                out["hat"] = error_image(ErrorKind.PLAIN, hat, ys, y0)
+                out["hatg"] = error_image(ErrorKind.GENERALIZED, hat, ys, y0)
                 out["eps1"] = jnp.sqrt(jnp.sum((ybar - hat) ** 2, axis=(1, 2, 3)))
             return out
 
         o = jax.lax.map(per_street, st)
         mean_h = jnp.mean(o["h"], axis=0)
         axes = (2, 3, 4)
-        u = lambda e: fmax * jnp.mean(gain * e, axis=axes)  # noqa: E731
+        u = lambda e: force_error(fmax, gain, e, axis=axes)  # noqa: E731
         res = {
             "sum_plain": jnp.sum(o["h"], axis=axes),
             "sum_gen": jnp.sum(o["hg"], axis=axes),
@@ -179,7 +179,8 @@ class Thresholds:
 
 
 def check_assumptions(curves: ErrorCurves, thresholds: Thresholds | None = None) -> list[dict]:
-    """One row per assumption: ``name``, ``value``, ``threshold``, ``passed``, ``detail``."""
+    """One row per assumption: ``id`` ("A1" ... "A6"), ``name``, ``value``, ``threshold``,
+    ``passed``, ``detail`` (A5's row also carries ``c``, per metre)."""
     t = thresholds or Thresholds()
     x2 = curves.x2
     far = np.abs(x2) >= t.delta
@@ -193,17 +194,17 @@ def check_assumptions(curves: ErrorCurves, thresholds: Thresholds | None = None)
     a4 = _monotone(x2, curves.norm_plain)
     c, r2 = locally_quadratic(x2, curves.norm_plain, t.local)
     rows = [
-        _row("A1 background invariance", rel_dev, t.a1, rel_dev <= t.a1,
+        _row("A1", "background invariance", rel_dev, t.a1, rel_dev <= t.a1,
              "mean ||h_street - mean h|| / mean ||h|| over |x2| >= delta"),
-        _row("A2 null space", a2, t.a2 * hmax, a2 >= t.a2 * hmax,
+        _row("A2", "null space", a2, t.a2 * hmax, a2 >= t.a2 * hmax,
              f"min ||h(x2)|| over |x2| >= {t.delta:g} m (threshold: {t.a2:g} max ||h||)"),
-        _row("A3 error direction (plain)", a3p, t.a3, a3p >= t.a3,
+        _row("A3", "error direction (plain)", a3p, t.a3, a3p >= t.a3,
              "fraction of spacings with sign(1^T h) = sign(x2)"),
-        _row("A3 error direction (generalized)", a3g, t.a3, a3g >= t.a3,
+        _row("A3", "error direction (generalized)", a3g, t.a3, a3g >= t.a3,
              "the same for |y - y0| - |ȳ - y0|"),
-        _row("A4 monotonic", a4, t.a4, a4 >= t.a4,
+        _row("A4", "monotonic", a4, t.a4, a4 >= t.a4,
              "fraction of steps away from x2 = 0 where ||h||^2 does not decrease"),
-        _row("A5 locally quadratic", r2, t.a5, r2 >= t.a5,
+        _row("A5", "locally quadratic", r2, t.a5, r2 >= t.a5,
              f"R^2 of ||h||^2 = c^2 x2^2 over |x2| <= {t.local:g} m; c = {c:.4g} per m",
              c=c),
     ]  # fmt: skip
@@ -212,16 +213,17 @@ def check_assumptions(curves: ErrorCurves, thresholds: Thresholds | None = None)
         e1 = float(curves.eps1[:, sel].max())
         h6 = float(curves.norm_plain[:, sel].max())
         rows.append(
-            _row("A6 view-synthesis error", e1, t.a6 * h6, e1 <= t.a6 * h6,
+            _row("A6", "view-synthesis error", e1, t.a6 * h6, e1 <= t.a6 * h6,
                  f"ε1 = sup ||ȳ - ŷ̄||_2 for s in [{t.a6_range[0]:g}, {t.a6_range[1]:g}] m "
                  f"(threshold: {t.a6:g} max ||h|| there)")
         )  # fmt: skip
     return rows
 
 
-def _row(name, value, threshold, passed, detail, **extra) -> dict:
+def _row(aid, name, value, threshold, passed, detail, **extra) -> dict:
     return {
-        "name": name,
+        "id": aid,
+        "name": f"{aid} {name}",
         "value": float(value),
         "threshold": float(threshold),
         "passed": bool(passed),
@@ -230,10 +232,11 @@ def _row(name, value, threshold, passed, detail, **extra) -> dict:
     }
 
 
-def epsilon2(curves: ErrorCurves, kind: str = "plain") -> float:
+def epsilon2(curves: ErrorCurves, kind: ErrorKind = ErrorKind.PLAIN) -> float:
     """ε2 = sup |u - u*| (N), learned against exact control, over the streets and spacings."""
     if curves.u_hat_plain is None:
         raise JaxpixError("ε2 needs learned curves: pass a synthesizer to error_curves")
-    hat = curves.u_hat_plain if kind == "plain" else curves.u_hat_gen
-    star = curves.u_star_plain if kind == "plain" else curves.u_star_gen
+    plain = as_enum(ErrorKind, kind, "error kind") is ErrorKind.PLAIN
+    hat = curves.u_hat_plain if plain else curves.u_hat_gen
+    star = curves.u_star_plain if plain else curves.u_star_gen
     return float(np.max(np.abs(hat - star)))

@@ -7,12 +7,22 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import math
 import sys
 from pathlib import Path
 
 from jaxpix.errors import JaxpixError
+
+
+class _UsageError(Exception):
+    """A command line argparse refuses: reported as one line, exit status 2."""
+
+
+class _Parser(argparse.ArgumentParser):
+    # argparse prints the whole usage and exits; one line naming the flag is what a script
+    # reading stderr wants (``jaxpix COMMAND --help`` still shows the usage)
+    def error(self, message):
+        raise _UsageError(f"{self.prog}: error: {message}")
 
 
 def _spacing(text: str) -> float | None:
@@ -31,6 +41,17 @@ def _floats(text: str) -> list[float]:
         raise argparse.ArgumentTypeError(
             f"not a comma-separated list of numbers: {text!r}"
         ) from None
+
+
+def _values(enum_cls) -> list[str]:
+    """An enum's values, for ``choices=``: argparse then refuses anything else (status 2)."""
+    return [m.value for m in enum_cls]
+
+
+def _colours() -> list[str]:
+    from jaxpix.scene import LEADER_COLOURS
+
+    return list(LEADER_COLOURS)
 
 
 def _names(text: str) -> list[str]:
@@ -61,7 +82,8 @@ def _camera(args):
 def _cmd_render(args) -> int:
     import jax
 
-    from jaxpix.images import atomic_write, save_png
+    from jaxpix.files import write_json
+    from jaxpix.images import save_png
     from jaxpix.renderer import render
     from jaxpix.scene import get_leader, get_street
 
@@ -96,13 +118,13 @@ def _cmd_render(args) -> int:
             "position_m": args.position,
             "image": str(path),
         }
-        atomic_write(args.json, lambda tmp: Path(tmp).write_text(json.dumps(meta, indent=2)))
+        write_json(args.json, meta, indent=2)
         print(f"wrote {args.json}")
     return 0
 
 
 def _cmd_gallery(args) -> int:
-    from analysis.gallery import gallery
+    from jaxpix.analysis.gallery import gallery
     from jaxpix.scene import LEADER_COLOURS, STREETS
 
     png = gallery(
@@ -119,14 +141,14 @@ def _cmd_gallery(args) -> int:
 
 
 def _loop_settings(args):
-    from analysis.runs import LoopSettings
+    from jaxpix.analysis.runs import LoopSettings
 
     names = [f.name for f in dataclasses.fields(LoopSettings)]
     return LoopSettings(**{n: getattr(args, n) for n in names})
 
 
 def _cmd_simulate(args) -> int:
-    from analysis.runs import simulate_run
+    from jaxpix.analysis.runs import simulate_run
 
     summary = simulate_run(
         args.output, _loop_settings(args), s0=args.s0, v1_0=args.v1, v2_0=args.v2
@@ -144,7 +166,7 @@ def _cmd_simulate(args) -> int:
 
 
 def _cmd_sweep(args) -> int:
-    from analysis.runs import sweep_run
+    from jaxpix.analysis.runs import sweep_run
 
     agg = sweep_run(
         args.output,
@@ -169,14 +191,20 @@ def _grid(text: str) -> tuple[int, int]:
 
 
 def _add_loop(p: argparse.ArgumentParser, *, sbar, duration, fps, controller) -> None:
-    from jaxpix.control import PAPER_GAIN
+    from jaxpix.closedloop import CameraMotion, Mode
+    from jaxpix.control import PAPER_GAIN, ErrorKind
+    from jaxpix.reference import ReferenceKind
 
     p.add_argument("--sbar", type=float, default=sbar, help=f"desired spacing, m ({sbar:g})")
     p.add_argument("--duration", type=float, default=duration, help=f"seconds ({duration:g})")
     p.add_argument("--fps", type=float, default=fps, help=f"camera frames per second ({fps:g})")
-    p.add_argument("--mode", default="sampled", help="sampled (default) or continuous")
-    p.add_argument("--background", default="moving", help="moving (default) or frozen")
-    p.add_argument("--controller", default=controller, help=f"plain or generalized ({controller})")
+    p.add_argument("--mode", default="sampled", choices=_values(Mode), help="(sampled)")
+    p.add_argument(
+        "--background", default="moving", choices=_values(CameraMotion), help="camera (moving)"
+    )
+    p.add_argument(
+        "--controller", default=controller, choices=_values(ErrorKind), help=f"({controller})"
+    )
     p.add_argument(
         "--gain",
         type=float,
@@ -185,12 +213,12 @@ def _add_loop(p: argparse.ArgumentParser, *, sbar, duration, fps, controller) ->
     )
     p.add_argument("--feedforward", action="store_true", help="feed the steady force forward")
     p.add_argument("--street", default="downtown", help="preset name or integer seed")
-    p.add_argument("--leader", default="red", help="leader colour name")
+    p.add_argument("--leader", default="red", choices=_colours(), help="leader colour")
     p.add_argument("-o", "--output", default="out", help="output directory")
     p.add_argument("--width", type=int, default=64, help="camera pixels (64)")
     p.add_argument("--height", type=int, default=64, help="camera pixels (64)")
     p.add_argument("--gain-file", help="a tuned gain directory (jaxpix tune -o DIR: DIR/gain)")
-    p.add_argument("--reference", default="oracle", help="oracle (default) or learned")
+    p.add_argument("--reference", default="oracle", choices=_values(ReferenceKind))
     p.add_argument("--checkpoint", help="synthesizer for --reference learned (default: shipped)")
     _add_plant(p)
 
@@ -213,7 +241,7 @@ def _add_plant(p: argparse.ArgumentParser) -> None:
 
 
 def _cmd_tune(args) -> int:
-    from analysis.tune import TuneSettings, markdown, run_tune
+    from jaxpix.analysis.tune import TuneSettings, markdown, run_tune
 
     if args.steps < 1 or args.grid_points < 1:
         raise JaxpixError("--steps and --grid-points must be >= 1")
@@ -241,8 +269,24 @@ def _cmd_tune(args) -> int:
     return 0
 
 
+def _benchmarks():
+    """The repository's benchmarks/ package: not in the wheel, so run from a clone's root."""
+    root = Path.cwd()
+    if not (root / "benchmarks" / "suite.py").is_file():
+        raise JaxpixError(
+            "jaxpix bench runs the benchmarks/ scripts of a source checkout, which the installed "
+            "package does not ship; run it from the root of a clone of the repository"
+        )
+    if str(root) not in sys.path:
+        sys.path.insert(0, str(root))
+    from benchmarks import suite
+
+    return suite
+
+
 def _cmd_bench(args) -> int:
-    from benchmarks.suite import BenchSettings, run_bench
+    suite = _benchmarks()
+    BenchSettings, run_bench = suite.BenchSettings, suite.run_bench
 
     cfg = BenchSettings.smoke() if args.quick else BenchSettings()
     if args.repeats is not None:
@@ -258,7 +302,7 @@ def _cmd_bench(args) -> int:
 
 def _cmd_train(args) -> int:
     from jaxpix.dataset import DataConfig
-    from train.loop import get_config, train
+    from jaxpix.train.loop import get_config, train
 
     if args.steps < 1 or args.batch < 1:
         raise JaxpixError("steps and batch must be >= 1")
@@ -285,7 +329,8 @@ def _cmd_synth(args) -> int:
     import numpy as np
 
     from jaxpix.camera import Camera
-    from jaxpix.images import atomic_write, contact_sheet, save_png
+    from jaxpix.files import atomic_write
+    from jaxpix.images import contact_sheet, psnr, save_png
     from jaxpix.pretrained import load_synthesizer
     from jaxpix.renderer import draw_leader, render_background
     from jaxpix.scene import get_leader, get_street
@@ -310,9 +355,9 @@ def _cmd_synth(args) -> int:
     y, hat, true = (np.asarray(a) for a in views(synth, street, leader))
     path = save_png(hat, args.output, scale=args.scale)
     l1 = float(np.abs(hat - true).mean())
-    psnr = float(10 * np.log10(1.0 / max(float(((hat - true) ** 2).mean()), 1e-12)))
+    db = float(psnr(hat, true))
     print(f"wrote {path}: synthesized view at sbar={args.sbar:g} m from s={args.spacing:g} m; ")
-    print(f"against the true render: L1 {l1:.4f}, PSNR {psnr:.1f} dB")
+    print(f"against the true render: L1 {l1:.4f}, PSNR {db:.1f} dB")
     if args.sheet:
         err = np.clip(4 * np.abs(hat - true), 0, 1)
         sheet = contact_sheet(
@@ -328,7 +373,7 @@ def _cmd_synth(args) -> int:
 def _cmd_analyze(args) -> int:
     import warnings
 
-    from analysis.analyze import AnalyzeSettings, analyze
+    from jaxpix.analysis.analyze import AnalyzeSettings, analyze
 
     for name in ("sbar", "duration", "fps"):
         v = getattr(args, name)
@@ -357,7 +402,7 @@ def _cmd_analyze(args) -> int:
 
 
 def _cmd_demo(args) -> int:
-    from analysis.demo import demo
+    from jaxpix.analysis.demo import demo
 
     summary = demo(args.output, checkpoint=args.checkpoint, quick=args.quick)
     t = summary["timings"]["total_s"]
@@ -383,17 +428,10 @@ def _cmd_streets(args) -> int:
     return 0
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
-        prog="jaxpix",
-        description="Feedback control from pixels in JAX: a differentiable street camera, "
-        "view synthesis and car-following dynamics in one graph.",
-    )
-    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
-
+def _add_render(sub) -> None:
     p = sub.add_parser("render", help="render one camera frame to PNG")
     p.add_argument("--street", default="downtown", help="preset name or integer seed")
-    p.add_argument("--leader", default="red", help="leader colour name")
+    p.add_argument("--leader", default="red", choices=_colours(), help="leader colour")
     p.add_argument("--spacing", type=_spacing, default=10.0, help="metres to the leader, or 'none'")
     p.add_argument("--position", type=float, default=0.0, help="metres travelled along the street")
     p.add_argument("--scale", type=int, default=1, help="enlarge the PNG by this factor")
@@ -402,6 +440,8 @@ def build_parser() -> argparse.ArgumentParser:
     _add_camera(p, 128, 128)
     p.set_defaults(run=_cmd_render)
 
+
+def _add_gallery(sub) -> None:
     p = sub.add_parser("gallery", help="contact sheet of every street x colour x spacing")
     p.add_argument("-o", "--output", default="gallery", help="output directory")
     p.add_argument("--streets", type=_names, help="comma-separated (default: all presets)")
@@ -411,6 +451,8 @@ def build_parser() -> argparse.ArgumentParser:
     _add_camera(p, 96, 72)
     p.set_defaults(run=_cmd_gallery)
 
+
+def _add_simulate(sub) -> None:
     p = sub.add_parser("simulate", help="one closed-loop run: CSV, plot, summary.json")
     _add_loop(p, sbar=20.0, duration=60.0, fps=40.0, controller="plain")
     p.add_argument("--s0", type=float, default=10.0, help="initial spacing, m (10)")
@@ -418,6 +460,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--v2", type=float, default=0.0, help="initial follower speed, m/s (0)")
     p.set_defaults(run=_cmd_simulate)
 
+
+def _add_sweep(sub) -> None:
     p = sub.add_parser("sweep", help="grid of initial conditions: sweep.json, heatmap")
     _add_loop(p, sbar=20.0, duration=20.0, fps=20.0, controller="generalized")
     p.add_argument("--grid", type=_grid, default=(21, 21), help="N2xN3 (21x21)")
@@ -427,8 +471,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--chunk", type=int, default=64, help="runs per device per call")
     p.set_defaults(run=_cmd_sweep)
 
+
+def _add_train(sub) -> None:
+    from jaxpix.train.loop import CONFIGS, Schedule
+
     p = sub.add_parser("train", help="train the view synthesizer (resumes from -o DIR)")
-    p.add_argument("--config", default="default", help="paper, default or tiny")
+    p.add_argument("--config", default="default", choices=list(CONFIGS), help="network (default)")
     p.add_argument("-o", "--output", default="checkpoints/synth", help="checkpoint directory")
     p.add_argument("--steps", type=int, default=2000, help="total updates (2000)")
     p.add_argument("--batch", type=int, default=64, help="batch size (64, the paper's)")
@@ -442,14 +490,16 @@ def build_parser() -> argparse.ArgumentParser:
         help="camera positions per street beyond the paper's one (0)",
     )
     p.add_argument(
-        "--schedule", choices=("constant", "cosine"), default="constant", help="learning rate"
+        "--schedule", choices=_values(Schedule), default="constant", help="learning rate"
     )
     p.set_defaults(run=_cmd_train)
 
+
+def _add_synth(sub) -> None:
     p = sub.add_parser("synth", help="synthesize the reference view from one camera frame")
     p.add_argument("--checkpoint", help="synthesizer directory (default: the shipped one)")
     p.add_argument("--street", default="downtown", help="preset name or integer seed")
-    p.add_argument("--leader", default="red", help="leader colour name")
+    p.add_argument("--leader", default="red", choices=_colours(), help="leader colour")
     p.add_argument("--spacing", type=float, default=25.0, help="camera frame's spacing, m (25)")
     p.add_argument("--sbar", type=float, default=10.0, help="desired spacing, m (10)")
     p.add_argument("--position", type=float, default=0.0, help="metres travelled along the street")
@@ -458,12 +508,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--sheet", help="also write camera | synthesized | true | error here")
     p.set_defaults(run=_cmd_synth)
 
+
+def _add_analyze(sub) -> None:
+    from jaxpix.control import PAPER_GAIN, ErrorKind
+
     p = sub.add_parser("analyze", help="assumptions, Lemma 1 and Theorem 2: report.md/json")
     p.add_argument("--sbar", type=float, default=10.0, help="desired spacing, m (10)")
     p.add_argument("--street", default="harbour", help="street of the sweep and Theorem 2")
-    p.add_argument("--leader", default="red", help="leader colour name")
-    p.add_argument("--controller", choices=("plain", "generalized"), default="generalized")
-    p.add_argument("--gain", type=float, default=983.04, help="K (983.04, the paper's)")
+    p.add_argument("--leader", default="red", choices=_colours(), help="leader colour")
+    p.add_argument("--controller", choices=_values(ErrorKind), default="generalized")
+    p.add_argument(
+        "--gain", type=float, default=PAPER_GAIN, help=f"K ({PAPER_GAIN:g}, the paper's)"
+    )
     p.add_argument("--gain-file", help="a tuned scalar or map gain (jaxpix tune -o DIR: DIR/gain)")
     p.add_argument("--grid", type=_grid, default=(9, 9), help="sweep N2xN3 (9x9)")
     p.add_argument("--duration", type=float, default=30.0, help="sweep horizon, s (30)")
@@ -472,22 +528,31 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-o", "--output", default="analysis-out", help="output directory")
     p.set_defaults(run=_cmd_analyze)
 
+
+def _add_demo(sub) -> None:
     p = sub.add_parser("demo", help="the paper end to end: Fig. 9, theory, sweep, animation")
     p.add_argument("-o", "--output", default="demo", help="output directory (demo)")
     p.add_argument("--checkpoint", help="synthesizer directory (default: the shipped one)")
     p.add_argument("--quick", action="store_true", help="tiny horizons and grids (a smoke run)")
     p.set_defaults(run=_cmd_demo)
 
+
+def _add_export(sub) -> None:
     p = sub.add_parser("export", help="keep only the parameters of a training checkpoint")
     p.add_argument("checkpoint", help="training directory (jaxpix train -o DIR)")
     p.add_argument("-o", "--output", required=True, help="directory for the parameters")
     p.set_defaults(run=_cmd_export)
 
+
+def _add_tune(sub) -> None:
+    from jaxpix.gains import GainKind
+    from jaxpix.reference import ReferenceKind
+
     p = sub.add_parser("tune", help="tune the pixel gain by gradient through the closed loop")
-    p.add_argument("--param", choices=("scalar", "pixelmap", "smooth", "pd"), default="scalar")
+    p.add_argument("--param", choices=_values(GainKind), default="scalar")
     p.add_argument("--steps", type=int, default=30, help="Adam steps (30)")
     p.add_argument("--lr", type=float, default=0.05, help="step size in scaled units (0.05)")
-    p.add_argument("--reference", choices=("learned", "oracle"), default="learned")
+    p.add_argument("--reference", choices=_values(ReferenceKind), default="learned")
     p.add_argument("--duration", type=float, default=15.0, help="episode seconds (15)")
     p.add_argument("--fps", type=float, default=10.0, help="camera frames per second (10)")
     p.add_argument("--n-train", type=int, default=8, help="tuning episodes (8)")
@@ -500,19 +565,57 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-o", "--output", default="tune-out", help="output directory")
     p.set_defaults(run=_cmd_tune)
 
+
+def _add_bench(sub) -> None:
     p = sub.add_parser("bench", help="benchmark jaxpix against its peers; write BENCHMARKS.md")
     p.add_argument("--quick", action="store_true", help="a smoke run: tiny sizes, one repeat")
     p.add_argument("--repeats", type=int, help="timed repeats per measurement (5)")
     p.add_argument("-o", "--output", default=".", help="directory for BENCHMARKS.md, bench.json")
     p.set_defaults(run=_cmd_bench)
 
+
+def _add_streets(sub) -> None:
     p = sub.add_parser("streets", help="list the street presets and leader colours")
     p.set_defaults(run=_cmd_streets)
+
+
+_COMMANDS = (
+    _add_render,
+    _add_gallery,
+    _add_simulate,
+    _add_sweep,
+    _add_train,
+    _add_synth,
+    _add_analyze,
+    _add_demo,
+    _add_export,
+    _add_tune,
+    _add_bench,
+    _add_streets,
+)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from jaxpix import __version__
+
+    parser = _Parser(
+        prog="jaxpix",
+        description="Feedback control from pixels in JAX: a differentiable street camera, "
+        "view synthesis and car-following dynamics in one graph.",
+    )
+    parser.add_argument("--version", action="version", version=f"jaxpix {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    for add in _COMMANDS:
+        add(sub)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    try:
+        args = build_parser().parse_args(argv)
+    except _UsageError as e:
+        print(e, file=sys.stderr)
+        return 2
     try:
         return args.run(args)
     except JaxpixError as e:

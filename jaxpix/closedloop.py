@@ -19,6 +19,7 @@ is exact reverse mode.
 from __future__ import annotations
 
 import dataclasses
+import enum
 import functools
 import math
 
@@ -28,12 +29,25 @@ import jax.numpy as jnp
 from flax import struct
 from jaxtyping import Array, Bool, Float
 
-from jaxpix.control import OracleReference, PixelController, Scene
+from jaxpix.control import AbstractController, Observation
 from jaxpix.dynamics import CarFollowing, InitialState, check_initial
-from jaxpix.errors import JaxpixError
+from jaxpix.errors import JaxpixError, as_enum
+from jaxpix.reference import AbstractReference, OracleReference
+from jaxpix.scene import Scene
 
-MODES = ("sampled", "continuous")
-BACKGROUNDS = ("moving", "frozen")
+
+class Mode(enum.StrEnum):
+    """How the camera enters the ODE."""
+
+    SAMPLED = "sampled"  # a frame every 1/fps s, force held in between (zero-order hold)
+    CONTINUOUS = "continuous"  # the camera inside the vector field (the paper's analysis)
+
+
+class CameraMotion(enum.StrEnum):
+    """Whether the camera advances with the follower."""
+
+    MOVING = "moving"
+    FROZEN = "frozen"  # the camera stays at its initial position along the street
 
 
 @dataclasses.dataclass(frozen=True)
@@ -48,18 +62,14 @@ class SimConfig:
 
     duration: float = 20.0
     fps: float = 40.0
-    mode: str = "sampled"
-    background: str = "moving"
+    mode: Mode = Mode.SAMPLED
+    background: CameraMotion = CameraMotion.MOVING
     s_min: float = 1.0
     substeps: int = 1
 
     def __post_init__(self):
-        if self.mode not in MODES:
-            raise JaxpixError(f"unknown mode {self.mode!r}; use one of {', '.join(MODES)}")
-        if self.background not in BACKGROUNDS:
-            raise JaxpixError(
-                f"unknown background {self.background!r}; use one of {', '.join(BACKGROUNDS)}"
-            )
+        object.__setattr__(self, "mode", as_enum(Mode, self.mode, "mode"))
+        object.__setattr__(self, "background", as_enum(CameraMotion, self.background, "background"))
         if not (self.fps > 0 and math.isfinite(self.fps)):
             raise JaxpixError(f"frame rate must be > 0 frames per second, got {self.fps!r}")
         if not (self.duration > 0 and math.isfinite(self.duration)):
@@ -95,18 +105,18 @@ class Trajectory:
     t_collision: Float[Array, ""]
 
 
-def _output(scene, dynamics, controller, reference, x, p0, config):
-    p = x[3] if config.background == "moving" else p0
-    return controller.output(scene, dynamics, reference, x, p)
+def observe(scene: Scene, dynamics: CarFollowing, reference, x, position, dt) -> Observation:
+    """The controller's observation at error state ``x`` with the camera at ``position``
+    (metres): the frame, the reference's ``ybar`` and ``y0``, the state, ``force_max`` and the
+    frame interval ``dt`` (s)."""
+    y, ybar, y0 = reference.observe(scene, dynamics.spacing(x), dynamics.sbar, position)
+    dt = jnp.asarray(dt, x.dtype)
+    return Observation(y, ybar, y0, x, jnp.asarray(dynamics.force_max, x.dtype), dt)
 
 
-def _has_memory(controller) -> bool:
-    return getattr(controller, "kd", None) is not None
-
-
-def _output_mem(scene, dynamics, controller, reference, x, p0, config, e_prev):
-    p = x[3] if config.background == "moving" else p0
-    return controller.output_with_memory(scene, dynamics, reference, x, p, e_prev, config.dt)
+def _observe(scene, dynamics, reference, x, p0, config):
+    p = x[3] if config.background is CameraMotion.MOVING else p0
+    return observe(scene, dynamics, reference, x, p, config.dt)
 
 
 def _collision_event(dynamics, s_min):
@@ -126,22 +136,17 @@ def _interpolate_hit(dynamics, s_min, t_a, x_a, t_b, x_b):
     return t_a + theta * (t_b - t_a), x_a + theta * (x_b - x_a)
 
 
-def _simulate_sampled(scene, dynamics, controller, reference, x0, config):
+def _simulate_sampled(scene, dynamics, controller, reference, x0, config, solver):
     dt, n = config.dt, config.n_frames
     term = diffrax.ODETerm(lambda t, x, u: dynamics.vector_field(t, x, u))
-    solver = diffrax.Tsit5()
     event = _collision_event(dynamics, config.s_min)
     p0 = x0[3]
-
-    memory = _has_memory(controller)
+    obs = functools.partial(_observe, scene, dynamics, reference, p0=p0, config=config)
 
     @jax.checkpoint
     def frame(carry, k):
-        x, alive, t_hit, e_prev = carry
-        if memory:
-            u, e_prev = _output_mem(scene, dynamics, controller, reference, x, p0, config, e_prev)
-        else:
-            u = _output(scene, dynamics, controller, reference, x, p0, config)
+        x, alive, t_hit, memory = carry
+        u, memory = controller.step(memory, obs(x=x))
         u = jnp.where(alive, u, 0.0)
         t0 = k * dt
         sol = diffrax.diffeqsolve(
@@ -162,37 +167,32 @@ def _simulate_sampled(scene, dynamics, controller, reference, x0, config):
         )
         x_next = jnp.where(hit, x_c, jnp.where(alive, sol.ys[-1], x))
         t_hit = jnp.where(hit, t_c, t_hit)
-        return (x_next, alive & ~hit, t_hit, e_prev), (x_next, u)
+        return (x_next, alive & ~hit, t_hit, memory), (x_next, u)
 
-    e0 = jnp.zeros((), x0.dtype)
-    if memory:  # the first frame's own error: no derivative kick at t = 0
-        _, e0 = _output_mem(scene, dynamics, controller, reference, x0, p0, config, None)
-    init = (x0, jnp.asarray(True), jnp.asarray(jnp.inf, x0.dtype), e0)
-    (x_end, alive, t_hit, e_end), (xs, us) = jax.lax.scan(
+    init = (x0, jnp.asarray(True), jnp.asarray(jnp.inf, x0.dtype), controller.init(obs(x=x0)))
+    (x_end, alive, t_hit, memory), (xs, us) = jax.lax.scan(
         frame, init, jnp.arange(n, dtype=x0.dtype)
     )
     xs = jnp.concatenate([x0[None], xs])
-    if memory:
-        u_last, _ = _output_mem(scene, dynamics, controller, reference, x_end, p0, config, e_end)
-    else:
-        u_last = _output(scene, dynamics, controller, reference, x_end, p0, config)
+    u_last, _ = controller.step(memory, obs(x=x_end))
     us = jnp.concatenate([us, jnp.where(alive, u_last, 0.0)[None]])
     return xs, us, ~alive, t_hit
 
 
-def _simulate_continuous(scene, dynamics, controller, reference, x0, config):
+def _simulate_continuous(scene, dynamics, controller, reference, x0, config, solver):
     dt, n = config.dt, config.n_frames
     p0 = x0[3]
+    # a memoryless controller (check_inputs refuses the others): each evaluation is one frame
+    force = lambda x: controller(_observe(scene, dynamics, reference, x, p0, config))  # noqa: E731
 
     def vf(t, x, args):
-        u = _output(scene, dynamics, controller, reference, x, p0, config)
-        return dynamics.vector_field(t, x, u)
+        return dynamics.vector_field(t, x, force(x))
 
     ts = jnp.arange(n + 1, dtype=x0.dtype) * dt
     saveat = diffrax.SaveAt(subs=[diffrax.SubSaveAt(ts=ts), diffrax.SubSaveAt(t1=True)])
     sol = diffrax.diffeqsolve(
         diffrax.ODETerm(vf),
-        diffrax.Tsit5(),
+        solver,
         0.0,
         config.duration,
         dt / config.substeps,
@@ -211,7 +211,7 @@ def _simulate_continuous(scene, dynamics, controller, reference, x0, config):
     last = jnp.max(jnp.where(finite, jnp.arange(n + 1), 0))
     t_c, x_c = _interpolate_hit(dynamics, config.s_min, ts[last], frames[last], t_end, x_end)
     xs = jnp.where(finite[:, None], frames, x_c)
-    us = jax.vmap(lambda x: _output(scene, dynamics, controller, reference, x, p0, config))(xs)
+    us = jax.vmap(force)(xs)
     us = jnp.where(finite, us, 0.0)
     return xs, us, hit, jnp.where(hit, t_c, jnp.inf)
 
@@ -219,40 +219,37 @@ def _simulate_continuous(scene, dynamics, controller, reference, x0, config):
 def simulate(
     scene: Scene,
     dynamics: CarFollowing,
-    controller: PixelController,
+    controller: AbstractController,
     init: InitialState,
     *,
-    reference=None,
+    reference: AbstractReference | None = None,
     config: SimConfig | None = None,
+    solver: diffrax.AbstractSolver | None = None,
 ) -> Trajectory:
     """Run the closed loop from the physical initial conditions ``init`` (spacing, speeds and
     position; converted to this run's error coordinates with ``dynamics``, so the same
     ``InitialState`` means the same start under any ``sbar``).
 
     ``reference`` maps ``(scene, y, sbar, position)`` to ``(ybar, y0)``; the default is
-    ``OracleReference()`` (Problem 1). The leader follows ``dynamics.profile``. Concrete inputs
-    are checked here, then the run is one jitted program (``config`` static). Under an outer
-    ``jit``/``vmap``/``grad`` the checks are skipped and the run inlines; it vmaps over
-    ``init``, scene and dynamics leaves (the leader profile included) and the controller's
-    gain, and is differentiable.
+    ``OracleReference()`` (Problem 1). ``solver`` integrates the ODE between frames with
+    ``config.substeps`` constant steps (default ``diffrax.Tsit5()``). The leader follows
+    ``dynamics.profile``. Concrete inputs are checked here, then the run is one jitted program
+    (``config`` static). Under an outer ``jit``/``vmap``/``grad`` the checks are skipped and the
+    run inlines; it vmaps over ``init``, scene and dynamics leaves (the leader profile
+    included) and the controller's gains, and is differentiable.
     """
     reference = OracleReference() if reference is None else reference
     config = SimConfig() if config is None else config
-    check_inputs(scene, dynamics, controller, init, config, reference)
-    return _run(scene, dynamics, controller, init, reference, config)
+    solver = diffrax.Tsit5() if solver is None else solver
+    check_inputs(scene, dynamics, controller, init, config, reference, solver)
+    return _run(scene, dynamics, controller, init, reference, config, solver)
 
 
 @functools.partial(jax.jit, static_argnames="config")
-def _run(scene, dynamics, controller, init, reference, config):
+def _run(scene, dynamics, controller, init, reference, config, solver):
     x0 = dynamics.error_state(init)
-    if config.mode == "sampled":
-        xs, us, collided, t_hit = _simulate_sampled(
-            scene, dynamics, controller, reference, x0, config
-        )
-    else:
-        xs, us, collided, t_hit = _simulate_continuous(
-            scene, dynamics, controller, reference, x0, config
-        )
+    run = _simulate_sampled if config.mode is Mode.SAMPLED else _simulate_continuous
+    xs, us, collided, t_hit = run(scene, dynamics, controller, reference, x0, config, solver)
     t = jnp.arange(config.n_frames + 1, dtype=xs.dtype) * config.dt
     return Trajectory(
         t=t,
@@ -266,16 +263,35 @@ def _run(scene, dynamics, controller, init, reference, config):
     )
 
 
-def check_inputs(scene, dynamics, controller, init, config, reference=None):
+def check_inputs(scene, dynamics, controller, init, config, reference=None, solver=None):
+    """The checks ``simulate`` runs on concrete inputs (exposed for callers that jit the loop
+    themselves, as the sweeps and tuning do)."""
     if not isinstance(config, SimConfig):
         raise JaxpixError(f"config must be a SimConfig, got {type(config).__name__}")
-    if _has_memory(controller) and config.mode != "sampled":
-        raise JaxpixError("a derivative gain (kd) needs frames: use SimConfig(mode='sampled')")
+    if not isinstance(controller, AbstractController):
+        raise JaxpixError(
+            f"controller must be an AbstractController (PixelController, PDController, "
+            f"LinearFeedback, ...), got {type(controller).__name__}"
+        )
+    if reference is not None and not isinstance(reference, AbstractReference):
+        raise JaxpixError(
+            f"reference must be an AbstractReference (OracleReference, LearnedReference), "
+            f"got {type(reference).__name__}"
+        )
+    if solver is not None and not isinstance(solver, diffrax.AbstractSolver):
+        raise JaxpixError(
+            f"solver must be a diffrax solver such as diffrax.Tsit5(), got {type(solver).__name__}"
+        )
+    if controller.stateful and config.mode is not Mode.SAMPLED:
+        raise JaxpixError(
+            f"{type(controller).__name__} carries memory between frames, which needs frames: "
+            "use SimConfig(mode='sampled')"
+        )
     scene.camera.check()
     scene.leader.check()
     dynamics.check()
     controller.check(scene.camera)
-    if hasattr(reference, "check"):
+    if reference is not None:
         reference.check(scene.camera)
     check_initial(init).check(config.s_min)
     need = dynamics.min_substeps(config.dt)

@@ -18,31 +18,67 @@ pixel error, ``u = force_max mean(K e)``):
 
 from __future__ import annotations
 
+import abc
+import dataclasses
+import enum
+from typing import ClassVar
+
 import jax.numpy as jnp
 import numpy as np
 from flax import struct
 from jaxtyping import Array, Float
 
 from jaxpix.camera import Camera
-from jaxpix.control import PAPER_GAIN, PixelController
-from jaxpix.errors import JaxpixError
+from jaxpix.control import (
+    PAPER_GAIN,
+    AbstractController,
+    ErrorKind,
+    PDController,
+    PixelController,
+)
+from jaxpix.errors import JaxpixError, as_enum
 
-GAIN_KINDS = ("scalar", "pixelmap", "smooth", "pd")
+
+class GainKind(enum.StrEnum):
+    """The parametrizations, by the names the CLI and the stored checkpoints use."""
+
+    SCALAR = "scalar"
+    PIXELMAP = "pixelmap"
+    SMOOTH = "smooth"
+    PD = "pd"
+
+
+GAIN_KINDS = tuple(k.value for k in GainKind)
+
+
+class AbstractGain(abc.ABC):
+    """A parametrization of the pixel gain: its leaves are what tuning moves."""
+
+    param: ClassVar[GainKind]
+
+    @abc.abstractmethod
+    def gain_map(self, camera: Camera):
+        """K as a scalar or an (H, W, 3) map (throttle per unit mean pixel error)."""
+
+    def controller(
+        self, camera: Camera, kind: ErrorKind = ErrorKind.GENERALIZED
+    ) -> AbstractController:
+        """The controller this gain stands for, on the ``kind`` error image."""
+        return PixelController(self.gain_map(camera), kind)
 
 
 @struct.dataclass
-class ScalarGain:
+class ScalarGain(AbstractGain):
+    param: ClassVar[GainKind] = GainKind.SCALAR
     k: Float[Array, ""] = PAPER_GAIN
 
     def gain_map(self, camera: Camera):
         return jnp.asarray(self.k)
 
-    def controller(self, camera: Camera, kind: str = "generalized") -> PixelController:
-        return PixelController(self.gain_map(camera), kind)
-
 
 @struct.dataclass
-class PixelMapGain:
+class PixelMapGain(AbstractGain):
+    param: ClassVar[GainKind] = GainKind.PIXELMAP
     k: Float[Array, "H W 3"]
 
     @classmethod
@@ -52,12 +88,10 @@ class PixelMapGain:
     def gain_map(self, camera: Camera):
         return self.k
 
-    def controller(self, camera: Camera, kind: str = "generalized") -> PixelController:
-        return PixelController(self.k, kind)
-
 
 @struct.dataclass
-class SmoothGain:
+class SmoothGain(AbstractGain):
+    param: ClassVar[GainKind] = GainKind.SMOOTH
     k: Float[Array, ""]
     w: Float[Array, "M M"]
     g: Float[Array, "3"]
@@ -75,40 +109,37 @@ class SmoothGain:
         shape = 1.0 + br.T @ self.w @ bc  # (H, W)
         return self.k * shape[..., None] * self.g
 
-    def controller(self, camera: Camera, kind: str = "generalized") -> PixelController:
-        return PixelController(self.gain_map(camera), kind)
-
 
 @struct.dataclass
-class PDGain:
+class PDGain(AbstractGain):
+    param: ClassVar[GainKind] = GainKind.PD
     kp: Float[Array, ""] = PAPER_GAIN
     kd: Float[Array, ""] = 0.0
 
     def gain_map(self, camera: Camera):
         return jnp.asarray(self.kp)
 
-    def controller(self, camera: Camera, kind: str = "generalized") -> PixelController:
-        return PixelController(jnp.asarray(self.kp), kind, kd=jnp.asarray(self.kd))
+    def controller(self, camera: Camera, kind: ErrorKind = ErrorKind.GENERALIZED) -> PDController:
+        return PDController(jnp.asarray(self.kp), jnp.asarray(self.kd), kind)
 
 
-def initial_gain(name: str, camera: Camera, k: float = PAPER_GAIN):
+_INITIAL = {  # the starting point of tuning for each parametrization: the paper's gain k
+    GainKind.SCALAR: lambda camera, k: ScalarGain(jnp.asarray(k, jnp.float32)),
+    GainKind.PIXELMAP: lambda camera, k: PixelMapGain.constant(camera, k),
+    GainKind.SMOOTH: lambda camera, k: SmoothGain.constant(k),
+    GainKind.PD: lambda camera, k: PDGain(jnp.asarray(k, jnp.float32), jnp.float32(0.0)),
+}
+
+
+def initial_gain(name: GainKind | str, camera: Camera, k: float = PAPER_GAIN) -> AbstractGain:
     """The starting point of tuning for parametrization ``name``: the paper's gain."""
-    if name == "scalar":
-        return ScalarGain(jnp.asarray(k, jnp.float32))
-    if name == "pixelmap":
-        return PixelMapGain.constant(camera, k)
-    if name == "smooth":
-        return SmoothGain.constant(k)
-    if name == "pd":
-        return PDGain(jnp.asarray(k, jnp.float32), jnp.asarray(0.0, jnp.float32))
-    raise JaxpixError(f"unknown gain parametrization {name!r}; use one of {', '.join(GAIN_KINDS)}")
+    return _INITIAL[as_enum(GainKind, name, "gain parametrization")](camera, k)
 
 
-def gain_name(gain) -> str:
-    names = {ScalarGain: "scalar", PixelMapGain: "pixelmap", SmoothGain: "smooth", PDGain: "pd"}
-    if type(gain) not in names:
+def gain_name(gain) -> GainKind:
+    if not isinstance(gain, AbstractGain):
         raise JaxpixError(f"not a gain parametrization: {type(gain).__name__}")
-    return names[type(gain)]
+    return gain.param
 
 
 def save_gain(directory, gain, camera: Camera, step: int = 0, extra: dict | None = None) -> None:
@@ -143,7 +174,7 @@ def load_gain(directory, camera: Camera):
         gain = type(like)(**leaves)
     except TypeError:
         raise JaxpixError(f"the gain in {str(directory)!r} is damaged") from None
-    for name in like.__dataclass_fields__:
+    for name in (f.name for f in dataclasses.fields(like)):
         if np.shape(getattr(gain, name)) != np.shape(getattr(like, name)):
             raise JaxpixError(
                 f"gain {name!r} in {str(directory)!r} has shape {np.shape(getattr(gain, name))},"

@@ -1,9 +1,10 @@
-"""Image files: float images to PNG, written atomically, and labelled contact sheets."""
+"""Image files: float images to PNG (written atomically), labelled contact sheets, PSNR.
+
+Images are (H, W, 3) floats in [0, 1]."""
 
 from __future__ import annotations
 
 import os
-import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -11,6 +12,7 @@ import numpy as np
 from PIL import Image, ImageDraw, ImageFont
 
 from jaxpix.errors import JaxpixError
+from jaxpix.files import atomic_write  # noqa: F401 (its home was here)
 
 
 def to_uint8(image) -> np.ndarray:
@@ -19,29 +21,6 @@ def to_uint8(image) -> np.ndarray:
     if a.ndim != 3 or a.shape[-1] != 3:
         raise JaxpixError(f"an image must be (H, W, 3), got shape {a.shape}")
     return (np.clip(a, 0.0, 1.0) * 255.0 + 0.5).astype(np.uint8)
-
-
-def atomic_write(path: str | os.PathLike, write) -> Path:
-    """Call ``write(tmp_path)`` then rename onto ``path``: readers never see a partial file."""
-    path = Path(path)
-    if path.parent and not path.parent.exists():
-        raise JaxpixError(f"directory {str(path.parent)!r} does not exist; create it first")
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=path.suffix)
-    os.close(fd)
-    try:
-        write(tmp)
-        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600; give the usual permissions
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-    return path
-
-
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
 
 
 def save_png(image, path: str | os.PathLike, scale: int = 1) -> Path:
@@ -90,3 +69,10 @@ def contact_sheet(
                 (left + c * (w + gap), header + r * (h + gap)),
             )
     return sheet
+
+
+def psnr(a, b, axis=None):
+    """Peak signal-to-noise ratio (dB, peak 1) of image(s) ``a`` against ``b``; ``axis``: the
+    axes to average the squared error over (default: all)."""
+    mse = np.mean((np.asarray(a, np.float64) - np.asarray(b, np.float64)) ** 2, axis=axis)
+    return 10.0 * np.log10(1.0 / np.maximum(mse, 1e-12))

@@ -36,8 +36,22 @@ def _synth_config(meta: dict, directory) -> SynthConfig:
         ) from None
 
 
-@functools.lru_cache(maxsize=8)
+def _stamp(directory: str) -> tuple:
+    """What a cached load stays valid for: every file's name, size and modification time, so a
+    retrained or re-exported checkpoint in the same directory is loaded afresh."""
+    root = Path(directory)
+    if not root.is_dir():
+        return ()
+    files = sorted(p for p in root.rglob("*") if p.is_file())
+    return tuple((str(p.relative_to(root)), p.stat().st_size, p.stat().st_mtime_ns) for p in files)
+
+
 def _load(directory: str) -> tuple[Synthesizer, int, dict]:
+    return _load_cached(directory, _stamp(directory))
+
+
+@functools.lru_cache(maxsize=8)
+def _load_cached(directory: str, stamp: tuple) -> tuple[Synthesizer, int, dict]:
     state, step, meta = restore_raw(directory)
     config = _synth_config(meta, directory)
     params = state if meta.get("kind") == "params" else state.get("params")
@@ -61,7 +75,8 @@ def _load(directory: str) -> tuple[Synthesizer, int, dict]:
 
 def load_synthesizer(directory=None) -> Synthesizer:
     """The synthesizer in ``directory`` (an exported or a training checkpoint), or the shipped
-    default when ``directory`` is None. Cached: loading twice returns the same object."""
+    default when ``directory`` is None. Cached while the directory's files are unchanged:
+    loading twice returns the same object, loading after a retrain the new parameters."""
     path = DEFAULT_CHECKPOINT if directory is None else Path(directory)
     return _load(str(path.absolute()))[0]
 
@@ -82,5 +97,4 @@ def export_synthesizer(train_dir, out_dir, *, data: dict | None = None) -> Path:
     if data is not None:
         out_meta["data"] = data
     save_checkpoint(out_dir, step, synth.params, out_meta, max_to_keep=1)
-    _load.cache_clear()
     return Path(out_dir)

@@ -35,7 +35,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxpix.camera import Camera
-from jaxpix.control import PAPER_GAIN
+from jaxpix.control import PAPER_GAIN, ErrorKind, error_image, force_error
 from jaxpix.dynamics import CarFollowing
 from jaxpix.errors import JaxpixError
 from jaxpix.renderer import draw_leader, render_background
@@ -79,12 +79,13 @@ def _program(camera: Camera, gain, s0: float, force_max: float):
 
         def per_sbar(sb, yb):
             hat = synth.batch(y, jnp.full(y.shape[0], sb, y.dtype))
-            u = lambda e: force_max * jnp.mean(gain * e, axis=(1, 2, 3))  # noqa: E731
+            u = lambda k, yb_, y0_: force_error(  # noqa: E731
+                force_max, gain, error_image(k, yb_, y, y0_), axis=(1, 2, 3)
+            )
             return {
-                "star_plain": u(yb - y),
-                "star_generalized": u(jnp.abs(y - bg) - jnp.abs(yb - bg)),
-                "hat_plain": u(hat - y),
-                "hat_generalized": u(jnp.abs(y - y0_hat) - jnp.abs(hat - y0_hat)),
+                f"{who}_{k.value}": u(k, ref, y0)
+                for k in ErrorKind
+                for who, ref, y0 in (("star", yb, bg), ("hat", hat, y0_hat))
             }
 
         return jax.lax.map(lambda a: per_sbar(*a), (sbars, ybar))

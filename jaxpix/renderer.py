@@ -96,25 +96,6 @@ def quad_coverage(camera: Camera, geom: Float[Array, "8"]) -> Float[Array, "H W"
     return cov_v[:, None] * jnp.minimum(cov_u, 1.0)
 
 
-def composite(
-    base: Image, cover: Float[Array, "K H W"], colour: Float[Array, "K 3"] | Float[Array, "K H W 3"]
-) -> tuple[Image, Float[Array, "H W"]]:
-    """Layers of alpha ``cover[k]`` and colour ``colour[k]`` (one RGB per layer, or per pixel)
-    drawn over ``base`` in order k = 0, 1, ... with the "over" operator. Returns the image and
-    the layers' union alpha."""
-
-    # A sequential scan: a cumulative product over layers lowers to an O(K^2) window reduction
-    # on XLA's CPU backend.
-    def over(carry, layer):
-        image, keep = carry
-        a, c = layer
-        return (image * (1.0 - a)[..., None] + a[..., None] * c, keep * (1.0 - a)), None
-
-    init = (base, jnp.ones(base.shape[:2], base.dtype))
-    (image, keep), _ = jax.lax.scan(over, init, (cover, colour))
-    return image, 1.0 - keep
-
-
 # ---------------------------------------------------------------------------------------------
 # Background: road, sidewalks, facades, sky, lamp posts and trees
 

@@ -16,14 +16,16 @@ from __future__ import annotations
 
 import colorsys
 import dataclasses
+import enum
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 from flax import struct
 from jaxtyping import Array, Float
 
+from jaxpix.camera import Camera
 from jaxpix.errors import JaxpixError, check_range
+from jaxpix.utils import stack  # noqa: F401 (re-exported: its home was here)
 
 N_BLOCKS = 8  # building blocks per side in one period of a street (static)
 
@@ -220,10 +222,44 @@ def _rgb(h, s, v):
     return colorsys.hsv_to_rgb(h % 1.0, float(np.clip(s, 0, 1)), float(np.clip(v, 0, 1)))
 
 
+class Lanes(enum.StrEnum):
+    """Road markings and width, one layout each (``_LANE_LAYOUTS``)."""
+
+    ONE = "one"  # a single lane each way, solid edge line on the right
+    TWO = "two"  # two lanes our way, white dashes
+    THREE = "three"  # boulevard: two lanes our way plus one oncoming, yellow centre
+    YELLOW = "yellow"  # harbour: yellow dashes, wide right shoulder
+
+
+@dataclasses.dataclass(frozen=True)
+class StreetStyle:
+    """The ranges a street of one style is drawn from (colours RGB in [0, 1], lengths m).
+
+    sky: (top, horizon) colours; road: grey level; sidewalk, verge, windows: colours; facade:
+    (hue, hue spread, saturation, value, value spread); heights: building height range;
+    win: (period, width, floor height, window height); lanes: the layout; poles, trees:
+    opacity (0 or 1: present or not); facade_x: (left, right) distance of the facades from
+    the camera's lane centre; block: building block length."""
+
+    sky: tuple[tuple[float, float, float], tuple[float, float, float]]
+    road: float
+    sidewalk: tuple[float, float, float]
+    verge: tuple[float, float, float]
+    facade: tuple[float, float, float, float, float]
+    heights: tuple[float, float]
+    windows: tuple[float, float, float]
+    win: tuple[float, float, float, float]
+    lanes: Lanes
+    poles: float
+    trees: float
+    facade_x: tuple[float, float]
+    block: float
+
+
 # Each style draws a street's parameters from its own ranges; the seed picks within them.
 # facade: (hue, hue spread, saturation, value, value spread); heights in metres.
-_STYLES: dict[str, dict] = {
-    "downtown": dict(
+_STYLES: dict[str, StreetStyle] = {
+    "downtown": StreetStyle(
         sky=((0.36, 0.55, 0.85), (0.78, 0.85, 0.92)),
         road=0.24,
         sidewalk=(0.62, 0.62, 0.60),
@@ -232,13 +268,13 @@ _STYLES: dict[str, dict] = {
         heights=(18.0, 40.0),
         windows=(0.30, 0.40, 0.52),
         win=(3.0, 1.9, 3.4, 2.0),
-        lanes="two",
+        lanes=Lanes.TWO,
         poles=1.0,
         trees=0.0,
         facade_x=(10.5, 9.0),
         block=32.0,
     ),
-    "suburb": dict(
+    "suburb": StreetStyle(
         sky=((0.45, 0.66, 0.92), (0.85, 0.90, 0.95)),
         road=0.33,
         sidewalk=(0.74, 0.71, 0.64),
@@ -247,13 +283,13 @@ _STYLES: dict[str, dict] = {
         heights=(6.0, 9.0),
         windows=(0.20, 0.16, 0.12),
         win=(4.5, 1.4, 3.0, 1.4),
-        lanes="one",
+        lanes=Lanes.ONE,
         poles=0.0,
         trees=1.0,
         facade_x=(13.0, 11.0),
         block=24.0,
     ),
-    "brick": dict(
+    "brick": StreetStyle(
         sky=((0.50, 0.62, 0.80), (0.82, 0.84, 0.88)),
         road=0.20,
         sidewalk=(0.55, 0.45, 0.42),
@@ -262,13 +298,13 @@ _STYLES: dict[str, dict] = {
         heights=(10.0, 16.0),
         windows=(0.90, 0.88, 0.82),
         win=(2.6, 1.1, 3.2, 1.6),
-        lanes="two",
+        lanes=Lanes.TWO,
         poles=1.0,
         trees=0.0,
         facade_x=(8.5, 8.0),
         block=20.0,
     ),
-    "boulevard": dict(
+    "boulevard": StreetStyle(
         sky=((0.30, 0.50, 0.86), (0.80, 0.86, 0.94)),
         road=0.28,
         sidewalk=(0.80, 0.77, 0.70),
@@ -277,13 +313,13 @@ _STYLES: dict[str, dict] = {
         heights=(15.0, 25.0),
         windows=(0.25, 0.28, 0.32),
         win=(3.4, 1.5, 3.5, 2.0),
-        lanes="three",
+        lanes=Lanes.THREE,
         poles=0.0,
         trees=1.0,
         facade_x=(15.0, 12.0),
         block=40.0,
     ),
-    "harbour": dict(
+    "harbour": StreetStyle(
         sky=((0.60, 0.65, 0.72), (0.84, 0.85, 0.86)),
         road=0.35,
         sidewalk=(0.58, 0.58, 0.55),
@@ -292,13 +328,13 @@ _STYLES: dict[str, dict] = {
         heights=(7.0, 12.0),
         windows=(0.12, 0.14, 0.16),
         win=(8.0, 2.5, 5.0, 1.6),
-        lanes="yellow",
+        lanes=Lanes.YELLOW,
         poles=1.0,
         trees=0.0,
         facade_x=(12.0, 14.0),
         block=45.0,
     ),
-    "oldtown": dict(
+    "oldtown": StreetStyle(
         sky=((0.40, 0.60, 0.90), (0.88, 0.88, 0.86)),
         road=0.30,
         sidewalk=(0.42, 0.40, 0.38),
@@ -307,13 +343,13 @@ _STYLES: dict[str, dict] = {
         heights=(9.0, 14.0),
         windows=(0.16, 0.20, 0.14),
         win=(2.4, 1.0, 3.0, 1.5),
-        lanes="one",
+        lanes=Lanes.ONE,
         poles=0.0,
         trees=1.0,
         facade_x=(7.0, 6.5),
         block=16.0,
     ),
-    "campus": dict(
+    "campus": StreetStyle(
         sky=((0.25, 0.48, 0.90), (0.78, 0.86, 0.96)),
         road=0.38,
         sidewalk=(0.85, 0.85, 0.83),
@@ -322,13 +358,13 @@ _STYLES: dict[str, dict] = {
         heights=(8.0, 20.0),
         windows=(0.22, 0.36, 0.48),
         win=(5.0, 3.6, 3.8, 2.4),
-        lanes="two",
+        lanes=Lanes.TWO,
         poles=0.0,
         trees=1.0,
         facade_x=(18.0, 16.0),
         block=36.0,
     ),
-    "dusk": dict(
+    "dusk": StreetStyle(
         sky=((0.22, 0.18, 0.42), (0.95, 0.55, 0.30)),
         road=0.16,
         sidewalk=(0.34, 0.32, 0.34),
@@ -337,7 +373,7 @@ _STYLES: dict[str, dict] = {
         heights=(12.0, 30.0),
         windows=(0.98, 0.82, 0.42),
         win=(3.0, 1.6, 3.2, 1.6),
-        lanes="two",
+        lanes=Lanes.TWO,
         poles=1.0,
         trees=0.0,
         facade_x=(9.5, 9.5),
@@ -362,48 +398,28 @@ HELDOUT_STREETS = ("harbour", "oldtown", "campus", "dusk")
 _LANE_W = 3.5
 
 
-def _lanes(kind: str, white, yellow):
+# (road_left, road_right, line_x, line_width, line_dash, line_period, line colours as
+# "w"hite / "y"ellow) per layout, metres
+_LANE_LAYOUTS = {
+    Lanes.ONE: (-1.5 * _LANE_W, 0.5 * _LANE_W + 0.6,
+                (-0.5 * _LANE_W, 0.5 * _LANE_W + 0.2, -1.5 * _LANE_W + 0.25),
+                (0.12, 0.12, 0.12), (3.0, 40.0, 40.0), (9.0, 40.0, 40.0), "www"),
+    Lanes.TWO: (-1.5 * _LANE_W, 0.5 * _LANE_W + 0.5,
+                (-0.5 * _LANE_W, 0.5 * _LANE_W, -1.5 * _LANE_W + 0.2),
+                (0.12, 0.12, 0.12), (3.0, 40.0, 40.0), (10.0, 40.0, 40.0), "www"),
+    Lanes.THREE: (-2.5 * _LANE_W, 0.5 * _LANE_W + 0.4,
+                  (-0.5 * _LANE_W, -1.5 * _LANE_W, 0.5 * _LANE_W + 0.1),
+                  (0.12, 0.15, 0.12), (3.0, 40.0, 40.0), (12.0, 40.0, 40.0), "wyw"),
+    Lanes.YELLOW: (-1.5 * _LANE_W, 0.5 * _LANE_W + 2.0,
+                   (-0.5 * _LANE_W, 0.5 * _LANE_W, 0.5 * _LANE_W + 1.8),
+                   (0.15, 0.12, 0.12), (4.0, 40.0, 2.0), (8.0, 40.0, 6.0), "yww"),
+}  # fmt: skip
+
+
+def _lanes(kind: Lanes, white, yellow):
     """(road_left, road_right, line_x, line_width, line_dash, line_period, line_colour)."""
-    lw = _LANE_W
-    if kind == "one":  # a single lane each way, solid edge line on the right
-        return (
-            -1.5 * lw,
-            0.5 * lw + 0.6,
-            (-0.5 * lw, 0.5 * lw + 0.2, -1.5 * lw + 0.25),
-            (0.12, 0.12, 0.12),
-            (3.0, 40.0, 40.0),
-            (9.0, 40.0, 40.0),
-            (white, white, white),
-        )
-    if kind == "three":  # boulevard: two lanes our way plus one oncoming, yellow centre
-        return (
-            -2.5 * lw,
-            0.5 * lw + 0.4,
-            (-0.5 * lw, -1.5 * lw, 0.5 * lw + 0.1),
-            (0.12, 0.15, 0.12),
-            (3.0, 40.0, 40.0),
-            (12.0, 40.0, 40.0),
-            (white, yellow, white),
-        )
-    if kind == "yellow":  # harbour: yellow dashes, wide right shoulder
-        return (
-            -1.5 * lw,
-            0.5 * lw + 2.0,
-            (-0.5 * lw, 0.5 * lw, 0.5 * lw + 1.8),
-            (0.15, 0.12, 0.12),
-            (4.0, 40.0, 2.0),
-            (8.0, 40.0, 6.0),
-            (yellow, white, white),
-        )
-    return (
-        -1.5 * lw,
-        0.5 * lw + 0.5,
-        (-0.5 * lw, 0.5 * lw, -1.5 * lw + 0.2),
-        (0.12, 0.12, 0.12),
-        (3.0, 40.0, 40.0),
-        (10.0, 40.0, 40.0),
-        (white, white, white),
-    )
+    *geometry, colours = _LANE_LAYOUTS[kind]
+    return (*geometry, tuple(white if c == "w" else yellow for c in colours))
 
 
 def make_street(seed: int, style: str | None = None) -> Street:
@@ -415,7 +431,7 @@ def make_street(seed: int, style: str | None = None) -> Street:
     if style not in _STYLES:
         raise JaxpixError(f"unknown street style {style!r}; use one of {', '.join(_STYLES)}")
     st = _STYLES[style]
-    hue, hue_spread, sat, val, val_spread = st["facade"]
+    hue, hue_spread, sat, val, val_spread = st.facade
     colours = np.array(
         [
             [
@@ -429,20 +445,20 @@ def make_street(seed: int, style: str | None = None) -> Street:
             for _ in range(2)
         ]
     )
-    lo, hi = st["heights"]
+    lo, hi = st.heights
     heights = rng.uniform(lo, hi, size=(2, N_BLOCKS))
-    sky_top, sky_horizon = (np.array(c) for c in st["sky"])
-    road = st["road"] * np.array([1.0, 1.0, 1.03]) * rng.uniform(0.92, 1.08)
+    sky_top, sky_horizon = (np.array(c) for c in st.sky)
+    road = st.road * np.array([1.0, 1.0, 1.03]) * rng.uniform(0.92, 1.08)
     white, yellow = (0.90, 0.90, 0.88), (0.90, 0.72, 0.12)
-    rl, rr, lx, lwid, ldash, lper, lcol = _lanes(st["lanes"], white, yellow)
-    block = st["block"] * rng.uniform(0.9, 1.1)
-    fl, fr = st["facade_x"]
-    win_p, win_w, floor_h, win_h = st["win"]
+    rl, rr, lx, lwid, ldash, lper, lcol = _lanes(st.lanes, white, yellow)
+    block = st.block * rng.uniform(0.9, 1.1)
+    fl, fr = st.facade_x
+    win_p, win_w, floor_h, win_h = st.win
     f32 = lambda x: jnp.asarray(np.asarray(x, dtype=np.float64), dtype=jnp.float32)  # noqa: E731
     return Street(
         sky_top=f32(sky_top),
         sky_horizon=f32(sky_horizon),
-        haze_colour=f32(0.75 * sky_horizon + 0.25 * np.array(st["sidewalk"])),
+        haze_colour=f32(0.75 * sky_horizon + 0.25 * np.array(st.sidewalk)),
         haze_distance=f32(rng.uniform(140.0, 220.0)),
         road_colour=f32(np.clip(road, 0, 1)),
         road_left=f32(rl),
@@ -452,18 +468,18 @@ def make_street(seed: int, style: str | None = None) -> Street:
         line_dash=f32(ldash),
         line_period=f32(lper),
         line_colour=f32(lcol),
-        curb_colour=f32(np.clip(np.array(st["sidewalk"]) * 1.15, 0, 1)),
+        curb_colour=f32(np.clip(np.array(st.sidewalk) * 1.15, 0, 1)),
         curb_width=f32(0.25),
-        sidewalk_colour=f32(st["sidewalk"]),
+        sidewalk_colour=f32(st.sidewalk),
         sidewalk_width=f32(rng.uniform(2.5, 3.5)),
         tile_period=f32(rng.uniform(1.2, 2.0)),
-        verge_colour=f32(st["verge"]),
+        verge_colour=f32(st.verge),
         facade_x=f32((fl, fr)),
         block_length=f32(block),
         block_offset=f32(rng.uniform(0.0, block, size=2)),
         block_colour=f32(colours),
         block_height=f32(heights),
-        window_colour=f32(st["windows"]),
+        window_colour=f32(st.windows),
         window_period=f32(win_p),
         window_width=f32(win_w),
         floor_height=f32(floor_h),
@@ -475,7 +491,7 @@ def make_street(seed: int, style: str | None = None) -> Street:
         pole_height=f32(rng.uniform(6.0, 8.0)),
         pole_radius=f32(0.09),
         pole_colour=f32((0.22, 0.23, 0.25) if style != "dusk" else (0.10, 0.10, 0.12)),
-        pole_opacity=f32(st["poles"]),
+        pole_opacity=f32(st.poles),
         tree_period=f32(rng.uniform(10.0, 15.0)),
         tree_offset=f32(rng.uniform(0.0, 10.0, size=2)),
         tree_x=f32((rl - 1.5, rr + 1.5)),
@@ -484,7 +500,7 @@ def make_street(seed: int, style: str | None = None) -> Street:
         canopy_radius=f32(rng.uniform(1.6, 2.4)),
         trunk_colour=f32((0.33, 0.24, 0.16)),
         canopy_colour=f32(_rgb(0.27 + rng.uniform(-0.03, 0.03), 0.65, 0.45)),
-        tree_opacity=f32(st["trees"]),
+        tree_opacity=f32(st.trees),
     )
 
 
@@ -509,9 +525,14 @@ def get_street(street: str | int | Street) -> Street:
         ) from None
 
 
-def stack(items):
-    """Stack pytrees (streets, leaders, cameras of one size) along a new leading axis."""
-    items = list(items)
-    if not items:
-        raise JaxpixError("nothing to stack; give at least one street or leader")
-    return jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *items)
+# ---------------------------------------------------------------------------------------------
+# The view
+
+
+@struct.dataclass
+class Scene:
+    """What the follower's camera sees: camera (sizes static), street Omega and leader Theta."""
+
+    camera: Camera
+    street: Street
+    leader: Leader

@@ -13,8 +13,9 @@ Counting: 6 Riccati + 3 kernel equations in 6 + 3 unknowns, but with the kernel 
 (1,1), (1,3) and (3,3) Riccati entries force ``G1 = b p13``, ``G3 = b p33`` (b = 1/m2) and the
 rest leave a one-parameter family, labelled by ``G2`` (``G2^2 = b^2 p23^2 - c^2``). The
 appendix's closed form is the member with ``G2 = 0``; ``solve_sof`` finds it numerically
-(Levenberg-Marquardt on the residuals of all the equations plus ``G2 = 0``), from a generic
-start, in float64 numpy, and checks the residual, ``P >= 0`` and the closed-loop eigenvalues.
+(optimistix's trust-region dogleg on the residuals of all the equations plus ``G2 = 0``), from
+a generic start, in float64, says whether it converged, and reports the residual, ``P >= 0``
+and the closed-loop eigenvalues.
 
 The appendix as printed has a typo in ``p11``: its numerator's last term reads
 ``|c|^2 (m1/a1)(m2/a2) / (m1/a1 + m1/a1)``; the equations give ``/ (m1/a1 + m2/a2)``
@@ -44,6 +45,8 @@ class SOFResult:
     kernel_residual: float
     structure_residual: float  # |K1| + |K3|: how far u is from depending on x2 alone
     min_eigenvalue_P: float
+    converged: bool = True  # the numerical solve succeeded (a closed form: always)
+    steps: int = 0  # solver steps taken (0: a closed form)
 
     @property
     def psd(self) -> bool:
@@ -65,6 +68,8 @@ class SOFResult:
             "min_eigenvalue_P": self.min_eigenvalue_P,
             "psd": self.psd,
             "stable": self.stable,
+            "converged": self.converged,
+            "steps": self.steps,
         }
 
 
@@ -93,7 +98,7 @@ def residuals(P, G, A, B, C) -> tuple[np.ndarray, np.ndarray]:
     return ric, N @ M @ N
 
 
-def _result(P, G, A, B, C) -> SOFResult:
+def _result(P, G, A, B, C, *, converged: bool = True, steps: int = 0) -> SOFResult:
     ric, ker = residuals(P, G, A, B, C)
     K = (np.reshape(G, (1, 3)) - B.T @ P)[0]
     return SOFResult(
@@ -105,6 +110,8 @@ def _result(P, G, A, B, C) -> SOFResult:
         kernel_residual=float(np.abs(ker).max()),
         structure_residual=float(abs(K[0]) + abs(K[2])),
         min_eigenvalue_P=float(np.linalg.eigvalsh((P + P.T) / 2).min()),
+        converged=converged,
+        steps=steps,
     )
 
 
@@ -132,8 +139,9 @@ def closed_form(
     return _result(P, G, A, B, C)
 
 
-def _unpack(z):
-    P = np.array([[z[0], z[1], z[2]], [z[1], z[3], z[4]], [z[2], z[4], z[5]]])
+def _unpack(z, xp=np):
+    P = xp.stack([xp.stack([z[0], z[1], z[2]]), xp.stack([z[1], z[3], z[4]]),
+                  xp.stack([z[2], z[4], z[5]])])  # fmt: skip
     return P, z[6:9]
 
 
@@ -145,49 +153,64 @@ def solve_sof(
     c: float,
     *,
     g2: float = 0.0,
-    tol: float = 1e-10,
-    max_iter: int = 20000,
+    tol: float = 1e-9,
+    max_steps: int = 500,
+    throw: bool = True,
 ) -> SOFResult:
     """Solve Lemma 1's coupled equations numerically for the member with ``G2 = g2`` of the
-    solution family: damped Gauss-Newton (Levenberg-Marquardt) on the stacked residuals
-    (Riccati, kernel condition, ``u`` independent of x1 and x3, ``G2 = g2``), in variables
-    scaled by the closed form's magnitudes so the iteration is well conditioned."""
+    solution family: optimistix's trust-region dogleg on the stacked residuals (Riccati,
+    kernel condition, ``u`` independent of x1 and x3, ``G2 = g2``) with an exact Jacobian, in
+    float64 and in variables scaled by the closed form's magnitudes, from a generic start.
+
+    The result's ``converged`` says whether the solver succeeded, every scaled residual is
+    below ``tol`` and P >= 0; if not, ``throw=True`` raises, ``throw=False`` returns it
+    flagged."""
+    import jax
+    import jax.numpy as jnp
+    import optimistix as optx
+
     A, B, C = matrices(alpha1, m1, alpha2, m2, c)
     # a generic start: the right signs and orders of magnitude, not the solution
     scale_p = abs(c) * m2**2 / alpha2 + abs(c) * alpha2 + 1.0
     scale_g = abs(c) * m2 / alpha2 + 1.0
-    scale = np.array([scale_p] * 6 + [scale_g] * 3)
-    z = np.array([1.0, 0.3, -0.5, 1.0, -0.5, 1.0, -0.5, 0.0, 1.0])
     weight = 1.0 / max(1.0, c**2)
+    iu = np.triu_indices(3)
 
-    def f(zs):
-        P, G = _unpack(zs * scale)
-        ric, ker = residuals(P, G, A, B, C)
-        K = G - (B.T @ P)[0]
-        iu = np.triu_indices(3)
-        return np.concatenate(
-            [weight * ric[iu], weight * ker[iu], [K[0] / scale_g, K[2] / scale_g],
-             [(G[1] - g2) / scale_g]]
-        )  # fmt: skip
+    with jax.enable_x64(True):
+        scale = jnp.asarray([scale_p] * 6 + [scale_g] * 3)
+        Aj, Bj, Cj = (jnp.asarray(m) for m in (A, B, C))
+        Nj = jnp.eye(3) - Cj.T @ jnp.linalg.inv(Cj @ Cj.T) @ Cj
 
-    lam, r = 1e-3, f(z)
-    for _ in range(max_iter):
-        if np.abs(r).max() < tol:
-            break
-        eps = 1e-7
-        J = np.stack([(f(z + eps * e) - f(z - eps * e)) / (2 * eps) for e in np.eye(9)], 1)
-        JtJ, g = J.T @ J, J.T @ r
-        while True:
-            step = np.linalg.solve(JtJ + lam * np.diag(np.diag(JtJ) + 1e-12), -g)
-            r_new = f(z + step)
-            if np.sum(r_new**2) < np.sum(r**2):
-                z, r, lam = z + step, r_new, max(lam / 3, 1e-12)
-                break
-            lam *= 4
-            if lam > 1e12:
-                raise JaxpixError(
-                    "the Riccati iteration stalled; the equations may have no solution with "
-                    f"G2 = {g2:g} for these parameters"
-                )
-    P, G = _unpack(z * scale)
-    return _result(P, G, A, B, C)
+        def fn(zs, args):
+            P, G = _unpack(zs * scale, jnp)
+            M = Aj.T @ P + P @ Aj
+            ric = M - P @ Bj @ Bj.T @ P + Cj.T @ Cj + jnp.outer(G, G)
+            K = G - (Bj.T @ P)[0]
+            return jnp.concatenate([weight * ric[iu], weight * (Nj @ M @ Nj)[iu],
+                                    jnp.stack([K[0], K[2], G[1] - g2]) / scale_g])  # fmt: skip
+
+        z0 = jnp.asarray([1.0, 0.3, -0.5, 1.0, -0.5, 1.0, -0.5, 0.0, 1.0])
+        # dogleg: on these residuals it converged in 10-30 steps where Levenberg-Marquardt
+        # needed hundreds or stalled (measured over the test cases)
+        solver = optx.Dogleg(rtol=tol * 1e-3, atol=tol * 1e-3)
+        sol = optx.least_squares(fn, solver, z0, max_steps=max_steps, throw=False)
+        z = np.asarray(sol.value * scale)
+        worst = float(jnp.max(jnp.abs(fn(sol.value, None))))
+    solved = bool(sol.result == optx.RESULTS.successful) and worst < tol
+    P, G = _unpack(z)
+    res = _result(P, G, A, B, C, steps=int(sol.stats["num_steps"]))
+    res = dataclasses.replace(res, converged=solved and res.psd)
+    if not res.converged and throw:
+        if solved:
+            raise JaxpixError(
+                f"the Riccati solve found a P that is not positive semidefinite (smallest "
+                f"eigenvalue {res.min_eigenvalue_P:.3g}), not a solution of Lemma 1; use "
+                "closed_form(...) where g2 = 0, or throw=False to inspect it"
+            )
+        why = "did not converge" if sol.result != optx.RESULTS.successful else "stalled"
+        raise JaxpixError(
+            f"the Riccati solve {why} (scaled residual {worst:.2g} after "
+            f"{res.steps} steps): the equations may have no solution with G2 = {g2:g} for "
+            "these parameters; use closed_form(...) where g2 = 0, or throw=False to inspect it"
+        )
+    return res

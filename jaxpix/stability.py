@@ -22,6 +22,7 @@ from tqdm.auto import tqdm
 from jaxpix.closedloop import SimConfig, Trajectory, check_inputs, simulate
 from jaxpix.dynamics import InitialState, check_initial
 from jaxpix.errors import JaxpixError
+from jaxpix.utils import nearest_root  # noqa: F401 (re-exported: its home was here)
 
 
 @struct.dataclass
@@ -169,17 +170,3 @@ def sweep(
         bar.update(per_call - pad)
     bar.close()
     return jax.tree_util.tree_map(lambda *a: np.concatenate(a), *pieces)
-
-
-def nearest_root(grid, values, target: float) -> float | None:
-    """The root of a sampled function nearest ``target``: grid points where ``values`` is
-    exactly 0 and linear interpolation across sign changes; None if there is none."""
-    grid, r = np.asarray(grid, float), np.asarray(values, float)
-    roots = list(grid[r == 0])
-    change = np.nonzero(r[:-1] * r[1:] < 0)[0]
-    roots += list(
-        grid[change] - r[change] * (grid[change + 1] - grid[change]) / (r[change + 1] - r[change])
-    )
-    if not roots:
-        return None
-    return float(min(roots, key=lambda root: abs(root - target)))

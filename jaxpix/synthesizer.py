@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import dataclasses
 import enum
-import functools
 import math
 
 import flax.linen as nn
@@ -37,6 +36,13 @@ from flax import struct
 from jaxtyping import Array, Float
 
 from jaxpix.errors import JaxpixError, as_enum
+from jaxpix.layers import (
+    bottleneck_conv_dense,
+    conv,
+    conv_transpose_fast,
+    conv_transpose_plain,
+    first_deconv_dense,
+)
 
 _BASE = 16
 
@@ -90,186 +96,6 @@ class SynthConfig:
     def widths(self) -> list[int]:
         """Encoder widths after the first conv and each stride-2 layer: 16, 32, ..."""
         return [max(2, int(round(_BASE * 2**i * self.width_mult))) for i in range(self.depth + 1)]
-
-
-# ---------------------------------------------------------------------------------------------
-# Linear maps, plain and fast
-
-
-# Below this many channel products (in x out) a convolution runs as unrolled shifted
-# multiply-adds that XLA fuses into one pass over the image: XLA's CPU convolution is 3-4x
-# slower at 2-4 channels (the full-resolution first and last layers, half the default
-# network's forward time; benchmarks/bench_synth_layers.py). At 32 products and more the
-# unrolled form is slower than XLA's.
-SMALL_CONV = 16
-# From this input size up, a transposed convolution runs phase-stacked, below it sub-pixel.
-PHASES_FROM = 16
-
-
-def _xla_conv(x, w, stride: int, pads):
-    return jax.lax.conv_general_dilated(
-        x, w, (stride, stride), pads, dimension_numbers=("NHWC", "HWIO", "NHWC")
-    )
-
-
-def _taps_conv(x, w, stride: int, pads):
-    """The same cross-correlation as ``_xla_conv``, as a sum over kernel taps and input
-    channels of strided input slices times scalar weights."""
-    kh, kw, cin, _ = w.shape
-    (plo, phi), (qlo, qhi) = pads
-    xp = jnp.pad(x, ((0, 0), (plo, phi), (qlo, qhi), (0, 0)))
-    ho = (xp.shape[1] - kh) // stride + 1
-    wo = (xp.shape[2] - kw) // stride + 1
-    out = 0.0
-    for i in range(kh):
-        for j in range(kw):
-            patch = xp[
-                :, i : i + stride * (ho - 1) + 1 : stride, j : j + stride * (wo - 1) + 1 : stride
-            ]
-            for c in range(cin):
-                out = out + patch[..., c : c + 1] * w[i, j, c]
-    return out
-
-
-@functools.partial(jax.custom_vjp, nondiff_argnums=(2, 3))
-def _small_conv(x, w, stride, pads):
-    return _taps_conv(x, w, stride, pads)
-
-
-def _small_conv_fwd(x, w, stride, pads):
-    return _taps_conv(x, w, stride, pads), (x, w)
-
-
-def _small_conv_bwd(stride, pads, res, g):
-    # the same linear map, so its VJP is XLA's convolution VJP (the unrolled form's own
-    # backward pass is a hundred separate reductions, several times slower)
-    x, w = res
-    return jax.vjp(lambda a, b: _xla_conv(a, b, stride, pads), x, w)[1](g)
-
-
-_small_conv.defvjp(_small_conv_fwd, _small_conv_bwd)
-
-
-def conv2d(x, w, stride: int, pads, fast: bool = True):
-    """Cross-correlation, NHWC, weights (kh, kw, in, out), ``pads`` ((top, bottom), (left,
-    right)); with ``fast``, few channels take the fused multiply-add form."""
-    pads = tuple((int(a), int(b)) for a, b in pads)
-    if fast and w.shape[2] * w.shape[3] <= SMALL_CONV:
-        return _small_conv(x, w, stride, pads)
-    return _xla_conv(x, w, stride, pads)
-
-
-def conv(x, w, b, stride: int, padding: int, fast: bool = True):
-    """Cross-correlation, NHWC, weights (kh, kw, in, out) (PyTorch Conv2d semantics)."""
-    if fast and stride == 2 and padding == 1 and w.shape[:2] == (4, 4) and x.shape[1] >= 4:
-        return _down_conv(x, w) + b
-    return conv2d(x, w, stride, [(padding, padding)] * 2, fast) + b
-
-
-@jax.custom_vjp
-def _down_conv(x, w):
-    """The encoder's stride-2, kernel-4, padding-1 convolution (even input sizes)."""
-    return _xla_conv(x, w, 2, ((1, 1), (1, 1)))
-
-
-def _down_conv_fwd(x, w):
-    return _down_conv(x, w), (x, w)
-
-
-def _down_conv_bwd(res, g):
-    # The input cotangent of this convolution is the transposed convolution of g with the
-    # same kernel, in and out swapped: XLA runs it as a slow dilated convolution, the
-    # phase-stacked and sub-pixel forms run it fast. The kernel's cotangent stays XLA's.
-    x, w = res
-    wt = jnp.swapaxes(w, 2, 3)
-    gx = conv_transpose_fast(g, wt, jnp.zeros((), g.dtype))
-    gw = jax.vjp(lambda k: _xla_conv(x, k, 2, ((1, 1), (1, 1))), w)[1](g)[0]
-    return gx, gw
-
-
-_down_conv.defvjp(_down_conv_fwd, _down_conv_bwd)
-
-
-def conv_transpose_plain(x, w, b):
-    """PyTorch ConvTranspose2d(kernel 4, stride 2, padding 1), NHWC, weights (4, 4, in, out):
-    out[2i - 1 + k] += x[i] w[k]. As a convolution of the 2x-dilated input with the flipped
-    kernel (the textbook form XLA runs as ConvTranspose)."""
-    y = jax.lax.conv_general_dilated(
-        x,
-        w[::-1, ::-1],
-        (1, 1),
-        [(2, 2), (2, 2)],
-        lhs_dilation=(2, 2),
-        dimension_numbers=("NHWC", "HWIO", "NHWC"),
-    )
-    return y + b
-
-
-def conv_transpose_subpixel(x, w, b):
-    """The same map as ``conv_transpose_plain`` as four 2 x 2 convolutions, one per output
-    phase. Output row 2m takes input rows m-1, m with kernel rows 3, 1; row 2m+1 takes rows
-    m, m+1 with kernel rows 2, 0 (likewise for columns)."""
-    n, h, wd, _ = x.shape
-    taps = {0: ((3, 1), (1, 0)), 1: ((2, 0), (0, 1))}  # phase -> (kernel taps, (pad lo, hi))
-    phases = []
-    for py in (0, 1):
-        row = []
-        for px in (0, 1):
-            (ky, pad_y), (kx, pad_x) = taps[py], taps[px]
-            k = w[jnp.array(ky)][:, jnp.array(kx)]  # (2, 2, in, out)
-            y = conv2d(x, k, 1, [pad_y, pad_x])
-            row.append(y)
-        phases.append(row)
-    # interleave: out[:, 2m + py, 2l + px] = phases[py][px][:, m, l]
-    y = jnp.stack([jnp.stack(r, axis=3) for r in phases], axis=2)  # (n, h, 2, w, 2, c)
-    return y.reshape(n, 2 * h, 2 * wd, -1) + b
-
-
-def conv_transpose_phases(x, w, b):
-    """The same map as ``conv_transpose_plain`` as one 3 x 3 convolution with four output
-    phases stacked along the channels, then depth-to-space: one XLA convolution with 4x the
-    output channels, faster than the four 2 x 2 ones at high resolution (an input of 16 x 16
-    and more at batch 64; ``benchmarks/bench_synth_layers.py``). Window offset 0, 1, 2 is
-    input row m - 1, m, m + 1; phase 0 takes offsets 0, 1 with kernel rows 3, 1, phase 1
-    offsets 1, 2 with kernel rows 2, 0."""
-    n, h, wd, cin = x.shape
-    cout = w.shape[-1]
-    taps = {0: {0: 3, 1: 1}, 1: {1: 2, 2: 0}}
-    zero = jnp.zeros((cin, cout), w.dtype)
-    rows = []
-    for a in range(3):
-        cols = []
-        for c in range(3):
-            blocks = [w[taps[py][a], taps[px][c]] if a in taps[py] and c in taps[px] else zero
-                      for py in (0, 1) for px in (0, 1)]  # fmt: skip
-            cols.append(jnp.concatenate(blocks, axis=-1))  # (in, 4 out), phase-major
-        rows.append(jnp.stack(cols))
-    k = jnp.stack(rows)  # (3, 3, in, 4 out)
-    y = conv2d(x, k, 1, [(1, 1), (1, 1)])
-    y = y.reshape(n, h, wd, 2, 2, cout).transpose(0, 1, 3, 2, 4, 5)
-    return y.reshape(n, 2 * h, 2 * wd, cout) + b
-
-
-def conv_transpose_fast(x, w, b):
-    """``conv_transpose_plain`` in whichever fast form suits the input size."""
-    if x.shape[1] >= PHASES_FROM:
-        return conv_transpose_phases(x, w, b)
-    return conv_transpose_subpixel(x, w, b)
-
-
-def bottleneck_conv_dense(x, w, b):
-    """The encoder's last layer, 4x4 kernel, stride 2, padding 1, on a 2 x 2 map -> 1 x 1:
-    only kernel taps 1..2 x 1..2 meet the input, so it is one dense product."""
-    n = x.shape[0]
-    return (x.reshape(n, -1) @ w[1:3, 1:3].reshape(-1, w.shape[-1]) + b).reshape(n, 1, 1, -1)
-
-
-def first_deconv_dense(x, w, b):
-    """The decoder's first layer, 1 x 1 -> 2 x 2: out[o] = x w[o + 1], a dense product."""
-    n = x.shape[0]
-    k = w[1:3, 1:3]  # (2, 2, in, out)
-    y = jnp.einsum("nc,hwco->nhwo", x.reshape(n, -1), k)
-    return y + b
 
 
 # ---------------------------------------------------------------------------------------------
@@ -395,6 +221,12 @@ class Synthesizer:
 
     config: SynthConfig = struct.field(pytree_node=False)
     params: dict
+
+    @classmethod
+    def init(cls, config: SynthConfig, key) -> Synthesizer:
+        """A fresh, untrained synthesizer: ``FlowNet(config)``'s parameters from PRNG ``key``."""
+        x = jnp.zeros((1, config.size, config.size, 3))
+        return cls(config, FlowNet(config).init(key, x, jnp.zeros((1,))))
 
     def flow(self, images: Float[Array, "N S S 3"], sbar: Float[Array, " N"]):
         """Appearance flow (N, S, S, 2) in normalised image coordinates."""

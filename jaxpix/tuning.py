@@ -161,7 +161,7 @@ def scales(gain):
     # loop's transients (a scale of a few throttle seconds left kd stuck near zero)
     size = {"k": PAPER_GAIN, "kp": PAPER_GAIN, "kd": PAPER_GAIN, "w": 1.0, "g": 1.0}
     return type(gain)(**{name: jnp.full_like(jnp.asarray(getattr(gain, name)), size[name])
-                         for name in gain.__dataclass_fields__})  # fmt: skip
+                         for name in (f.name for f in dataclasses.fields(gain))})  # fmt: skip
 
 
 @dataclasses.dataclass
@@ -171,6 +171,38 @@ class TuneResult:
     best_val: float
     stopped: str  # why it stopped
     steps_run: int = 0  # gradient steps taken by this call (fewer than steps on resume)
+
+
+@dataclasses.dataclass(frozen=True)
+class TuneOptions:
+    """How ``tune`` runs: ``steps`` Adam steps of size ``lr`` (in scaled units: each leaf over
+    its natural size), a validation every ``eval_every`` steps, and an early stop after
+    ``patience`` validations without improvement."""
+
+    steps: int = 50
+    lr: float = 0.05
+    eval_every: int = 5
+    patience: int = 4
+
+    def __post_init__(self):
+        if self.steps < 1 or self.eval_every < 1 or self.patience < 1:
+            raise JaxpixError("steps, eval_every and patience must be >= 1")
+        if not (math.isfinite(self.lr) and self.lr > 0):
+            raise JaxpixError(f"the learning rate must be a positive number, got {self.lr}")
+
+
+@dataclasses.dataclass
+class _Progress:
+    """Everything a tuning run carries from step to step (and checkpoints to resume)."""
+
+    theta: object  # the gain in scaled units
+    opt_state: object
+    best: object
+    best_val: float
+    bad: int  # validations since the last improvement
+    first: float | None  # the first training cost (the divergence test's reference)
+    step: int
+    history: list
 
 
 def tune(
@@ -183,10 +215,7 @@ def tune(
     sim: SimConfig,
     cost: CostConfig | None = None,
     dyn: CarFollowing | None = None,
-    steps: int = 50,
-    lr: float = 0.05,
-    eval_every: int = 5,
-    patience: int = 4,
+    options: TuneOptions | None = None,
     on_improve=None,
     progress: bool = True,
     state_dir=None,
@@ -199,106 +228,105 @@ def tune(
     counter, learning curve) is checkpointed with orbax at every validation, and a run started
     again on the same directory resumes from there; ``state_meta`` (JSON) describes the run and
     must match on resume."""
-    cost = cost or CostConfig()
-    dyn = dyn or CarFollowing()
-    if steps < 1 or eval_every < 1:
-        raise JaxpixError("steps and eval_every must be >= 1")
-    if not (math.isfinite(lr) and lr > 0):
-        raise JaxpixError(f"the learning rate must be a positive number, got {lr}")
+    cost, dyn, opts = cost or CostConfig(), dyn or CarFollowing(), options or TuneOptions()
     for ep in (train, val):
         check_episodes(ep, dyn)
     check_inputs(Scene(camera, get_street("downtown"), get_leader("red")), dyn,
                  gain.controller(camera, cost.kind), train.init, sim, reference)  # fmt: skip
     scale = scales(gain)
-    theta = jax.tree_util.tree_map(lambda g, s: jnp.asarray(g, jnp.float32) / s, gain, scale)
     unscale = lambda th: jax.tree_util.tree_map(lambda t, s: t * s, th, scale)  # noqa: E731
-    opt = optax.adam(lr)
-    opt_state = opt.init(theta)
+    opt = optax.adam(opts.lr)
 
-    def value_and_grad(th, ep):
-        return _loss_and_grad(th, scale, camera, ep, reference, dyn, jnp.ones(len(TERMS)),
-                              sim=sim, cost=cost)  # fmt: skip
+    def val_loss(th):
+        return float(_loss(th, scale, camera, val, reference, dyn, sim=sim, cost=cost))
 
-    def val_loss(th, ep):
-        return _loss(th, scale, camera, ep, reference, dyn, sim=sim, cost=cost)
-
-    @jax.jit
-    def update(th, st, g):
-        upd, st = opt.update(g, st, th)
-        return optax.apply_updates(th, upd), st
-
-    meta = {"kind": "tune-state", "gain": type(gain).__name__, "lr": lr,
-            "eval_every": eval_every, **(state_meta or {})}  # fmt: skip
-    resumed = _restore_state(state_dir, theta, opt_state, meta)
-    if resumed is None:
-        best_val = float(val_loss(theta, val))
-        if not math.isfinite(best_val):
-            raise JaxpixError("the validation cost of the initial gain is not finite; check inputs")
-        best, history, bad, first, start = theta, [{"step": 0, "val_cost": best_val}], 0, None, 0
-    else:
-        theta, opt_state, best, best_val, bad, first, start, history = resumed
-    stopped = f"reached {steps} steps"
-    if start >= steps:
-        stopped = f"already at step {start} of {steps} (resumed)"
-    elif bad >= patience:
-        stopped, steps = f"early stop at step {start}: no validation gain in {patience} checks", 0
+    meta = {"kind": "tune-state", "gain": type(gain).__name__, "lr": opts.lr,
+            "eval_every": opts.eval_every, **(state_meta or {})}  # fmt: skip
+    run = _start(gain, scale, opt, val_loss, state_dir, meta)
+    early = f"no validation gain in {opts.patience} checks"
+    steps, stopped = opts.steps, f"reached {opts.steps} steps"
+    if run.step >= steps:
+        stopped = f"already at step {run.step} of {steps} (resumed)"
+    elif run.bad >= opts.patience:
+        stopped, steps = f"early stop at step {run.step}: {early}", 0
     steps_run = 0
-    bar = tqdm(total=steps, initial=start, desc="tune", unit="step", disable=not progress)
-    for step in range(start + 1, steps + 1):
-        c, g = value_and_grad(theta, train)
+    bar = tqdm(total=steps, initial=run.step, desc="tune", unit="step", disable=not progress)
+    for step in range(run.step + 1, steps + 1):
+        c, g = _loss_and_grad(run.theta, scale, camera, train, reference, dyn,
+                              jnp.ones(len(TERMS)), sim=sim, cost=cost)  # fmt: skip
         c = float(c)
-        first = c if first is None else first
-        if not math.isfinite(c) or c > 1e3 * max(first, 1e-9):
+        run.first = c if run.first is None else run.first
+        if not math.isfinite(c) or c > 1e3 * max(run.first, 1e-9):
             stopped = f"cost diverged at step {step} ({c:.3g}); kept the last good gain"
             break
-        leaves = jax.tree_util.tree_leaves(g)
-        if not all(bool(jnp.all(jnp.isfinite(v))) for v in leaves):
-            stopped = f"non-finite gradient at step {step} in {diagnose(unscale(theta), camera, train, reference, sim, cost, dyn)}; kept the last good gain"  # noqa: E501
+        if not all(bool(jnp.all(jnp.isfinite(v))) for v in jax.tree_util.tree_leaves(g)):
+            where = diagnose(unscale(run.theta), camera, train, reference, sim, cost, dyn)
+            stopped = f"non-finite gradient at step {step} in {where}; kept the last good gain"
             break
-        theta, opt_state = update(theta, opt_state, g)
-        steps_run += 1
-        entry = {"step": step, "cost": c}
+        run.theta, run.opt_state = _adam_update(opt, run.theta, run.opt_state, g)
+        run.step, steps_run = step, steps_run + 1
         bar.update(1)
-        bar.set_postfix(cost=f"{c:.4g}", best_val=f"{best_val:.4g}")
-        if step % eval_every == 0 or step == steps:
-            v = float(val_loss(theta, val))
-            entry["val_cost"] = v
-            if v < best_val:
-                best_val, best, bad = v, theta, 0
-                if on_improve is not None:
-                    on_improve(unscale(best), step)
-            else:
-                bad += 1
-            history.append(entry)
+        bar.set_postfix(cost=f"{c:.4g}", best_val=f"{run.best_val:.4g}")
+        entry = {"step": step, "cost": c}
+        run.history.append(entry)
+        if step % opts.eval_every == 0 or step == steps:
+            _validate(run, entry, val_loss, on_improve, unscale)
             if state_dir is not None:
-                saved = (theta, opt_state, best, best_val, bad, first, step, history)
-                _save_state(state_dir, saved, meta)
-            if bad >= patience:
-                stopped = f"early stop at step {step}: no validation gain in {patience} checks"
+                _save_state(state_dir, run, meta)
+            if run.bad >= opts.patience:
+                stopped = f"early stop at step {step}: {early}"
                 break
-            continue
-        history.append(entry)
     bar.close()
-    return TuneResult(unscale(best), history, best_val, stopped, steps_run)
+    return TuneResult(unscale(run.best), run.history, run.best_val, stopped, steps_run)
 
 
-def _save_state(directory, saved, meta) -> None:
+def _start(gain, scale, opt, val_loss, state_dir, meta) -> _Progress:
+    """A fresh run from ``gain``, or the one checkpointed in ``state_dir``."""
+    theta = jax.tree_util.tree_map(lambda g, s: jnp.asarray(g, jnp.float32) / s, gain, scale)
+    opt_state = opt.init(theta)
+    resumed = _restore_state(state_dir, theta, opt_state, meta)
+    if resumed is not None:
+        return resumed
+    best_val = val_loss(theta)
+    if not math.isfinite(best_val):
+        raise JaxpixError("the validation cost of the initial gain is not finite; check inputs")
+    history = [{"step": 0, "val_cost": best_val}]
+    return _Progress(theta, opt_state, theta, best_val, 0, None, 0, history)
+
+
+def _validate(run: _Progress, entry: dict, val_loss, on_improve, unscale) -> None:
+    """The validation cost into ``entry``; a new best is kept (and passed to ``on_improve``)."""
+    v = val_loss(run.theta)
+    entry["val_cost"] = v
+    if v < run.best_val:
+        run.best_val, run.best, run.bad = v, run.theta, 0
+        if on_improve is not None:
+            on_improve(unscale(run.best), run.step)
+    else:
+        run.bad += 1
+
+
+@functools.partial(jax.jit, static_argnums=0)
+def _adam_update(opt, theta, opt_state, grads):
+    upd, opt_state = opt.update(grads, opt_state, theta)
+    return optax.apply_updates(theta, upd), opt_state
+
+
+def _save_state(directory, run: _Progress, meta) -> None:
     from jaxpix.checkpoints import save_checkpoint
-    from jaxpix.images import atomic_write
+    from jaxpix.files import write_json
 
-    theta, opt_state, best, best_val, bad, first, step, history = saved
     # the learning curve first, then the checkpoint (atomic): on resume, entries past the
     # checkpoint's step are dropped, so the two always agree
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
-    atomic_write(directory / "history.json",
-                 lambda t: Path(t).write_text(json.dumps(history)))  # fmt: skip
-    scalars = jnp.asarray([best_val, bad, first], dtype=float)  # float32, or float64 under x64
-    tree = {"theta": theta, "opt": opt_state, "best": best, "scalars": scalars}
-    save_checkpoint(directory, step, tree, meta, max_to_keep=2)
+    write_json(directory / "history.json", run.history, indent=None)
+    scalars = jnp.asarray([run.best_val, run.bad, run.first], dtype=float)  # float64 under x64
+    tree = {"theta": run.theta, "opt": run.opt_state, "best": run.best, "scalars": scalars}
+    save_checkpoint(directory, run.step, tree, meta, max_to_keep=2)
 
 
-def _restore_state(directory, theta, opt_state, meta):
+def _restore_state(directory, theta, opt_state, meta) -> _Progress | None:
     from jaxpix.checkpoints import latest_step, restore_checkpoint
 
     if directory is None or latest_step(directory) is None:
@@ -320,7 +348,8 @@ def _restore_state(directory, theta, opt_state, meta):
     hist_file = Path(directory) / "history.json"
     history = json.loads(hist_file.read_text()) if hist_file.exists() else []
     history = [h for h in history if h["step"] <= step]
-    return tree["theta"], tree["opt"], tree["best"], best_val, int(bad), first, step, history
+    return _Progress(tree["theta"], tree["opt"], tree["best"], best_val, int(bad), first, step,
+                     history)  # fmt: skip
 
 
 def diagnose(gain, camera, episodes, reference, sim, cost, dyn) -> str:

@@ -4,9 +4,12 @@ of a smoke run mean nothing)."""
 import json
 import math
 
+import pytest
+
 from jaxpix import cli
 
 
+@pytest.mark.slow
 def test_bench_quick_writes_the_table(tmp_path, capsys):
     assert cli.main(["bench", "--quick", "-o", str(tmp_path)]) == 0
     report = json.loads((tmp_path / "bench.json").read_text())

@@ -8,7 +8,7 @@ import pytest
 import jaxpix as jp
 from jaxpix.checkpoints import latest_step, restore_checkpoint, save_checkpoint
 from jaxpix.synthesizer import SynthConfig
-from train.trainer import init_state
+from jaxpix.train.trainer import init_state
 
 CFG = SynthConfig(size=8, width_mult=0.25)
 META = {"size": 8, "width_mult": 0.25}

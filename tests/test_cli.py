@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
+import jaxpix as jp
 from jaxpix.cli import main
 
 
@@ -83,7 +84,11 @@ def test_gallery(tmp_path):
         (["render", "--spacing", "0"], "spacing"),
         (["render", "--spacing", "nan"], "spacing"),
         (["render", "--street", "atlantis"], "unknown street"),
-        (["render", "--leader", "mauve"], "unknown leader colour"),
+        (["render", "--leader", "mauve"], "argument --leader: invalid choice: 'mauve'"),
+        (["simulate", "--leader", "none"], "argument --leader: invalid choice: 'none'"),
+        (["simulate", "--mode", "fuzzy"], "argument --mode: invalid choice"),
+        (["tune", "--param", "nope"], "argument --param: invalid choice"),
+        (["render", "--width", "ten"], "argument --width: invalid int value"),
         (["render", "--width", "0"], "width"),
         (["render", "--fov", "180"], "fov"),
         (
@@ -97,6 +102,15 @@ def test_bad_input_exits_2(tmp_path, capsys, args, words):
     assert main(args) == 2
     err = capsys.readouterr().err.strip()
     assert words in err and "\n" not in err and "Traceback" not in err
+
+
+def test_streets_lists_presets_and_colours(capsys):
+    assert main(["streets"]) == 0
+    *rows, colours = capsys.readouterr().out.splitlines()
+    split = dict(row.split() for row in rows)
+    assert split == {**dict.fromkeys(jp.TRAIN_STREETS, "train"),
+                     **dict.fromkeys(jp.HELDOUT_STREETS, "held-out")}  # fmt: skip
+    assert colours == "colours: " + ", ".join(jp.LEADER_COLOURS)
 
 
 def test_subprocess_exit_status_and_help():
@@ -233,7 +247,7 @@ def test_tune_bad_leader_profile_exits_2(tmp_path, capsys):
 def test_train_bad_config_exits_2(tmp_path, capsys):
     assert main(["train", "--config", "huge", "-o", str(tmp_path)]) == 2
     err = capsys.readouterr().err.strip()
-    assert "unknown synthesizer config" in err and "\n" not in err
+    assert "argument --config: invalid choice: 'huge'" in err and "\n" not in err
 
 
 def test_simulate_with_a_braking_leader_on_the_seed_plant(tmp_path):

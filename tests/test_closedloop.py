@@ -3,6 +3,7 @@
 import os
 import subprocess
 import sys
+from typing import ClassVar
 
 import jax
 import jax.numpy as jnp
@@ -10,6 +11,7 @@ import numpy as np
 import pytest
 import scipy.integrate
 import scipy.linalg
+from flax import struct
 
 import jaxpix as jp
 from jaxpix.closedloop import SimConfig, simulate
@@ -74,7 +76,7 @@ def test_plain_error_sign_depends_on_colour_generalized_does_not():
     signs = {}
     for kind in ("plain", "generalized"):
         ctrl = PixelController(1.0, kind)
-        out = jax.jit(lambda sc, c=ctrl: c.output(sc, dyn, OracleReference(), x, 0.0))
+        out = jax.jit(lambda sc, c=ctrl: c(jp.observe(sc, dyn, OracleReference(), x, 0.0, 0.1)))
         for colour in ("black", "white"):
             u = out(Scene(CAM, SCENE.street, jp.get_leader(colour)))
             signs[colour, kind] = np.sign(float(u))
@@ -237,7 +239,7 @@ def test_sweep_sharded_over_four_devices_equals_single_device():
 
 
 def test_equilibrium_spacing():
-    from analysis.fig9 import equilibrium_spacing
+    from jaxpix.analysis.fig9 import equilibrium_spacing
 
     grid = np.linspace(6.0, 30.0, 49)
     ctrl = PixelController(PAPER_GAIN, "generalized")
@@ -245,8 +247,14 @@ def test_equilibrium_spacing():
     with_ff = equilibrium_spacing(SCENE, CarFollowing(sbar=14.0, feedforward=True), ctrl, grid)
     assert abs(with_ff - 14.0) < 0.3
     # pure pixel control needs a standing error to hold cruise speed: it settles further back
-    pure = equilibrium_spacing(SCENE, CarFollowing(sbar=14.0), ctrl, grid)
-    assert pure is None or pure > 14.3
+    dyn = CarFollowing(sbar=14.0)
+    pure = equilibrium_spacing(SCENE, dyn, ctrl, grid)
+    assert pure is not None and 14.3 < pure < 20.0
+    # independently: at that spacing, with both cars at cruise, the pixel force is the drag
+    x = dyn.error_state(jp.InitialState(pure, dyn.vbar, dyn.vbar))
+    u = float(ctrl(jp.observe(SCENE, dyn, OracleReference(), x, 0.0, 1.0)))
+    drag = dyn.alpha2 * dyn.vbar
+    assert abs(-u - drag) < 0.05 * drag, (u, drag)
 
 
 def test_vmap_over_streets_and_leaders():
@@ -282,3 +290,90 @@ def test_frozen_background_keeps_the_camera_still():
     # ... while both still regulate towards sbar
     for traj in runs.values():
         assert abs(float(traj.spacing[-1]) - 12.0) < 3.0
+
+
+def _hand_trajectory(spacing, x3=None, collided=False):
+    s = np.asarray(spacing, np.float32)
+    n = len(s)
+    x = np.zeros((n, 4), np.float32)
+    x[:, 1] = s - 10.0
+    x[:, 2] = 0.0 if x3 is None else x3
+    return jp.Trajectory(t=np.arange(n, dtype=np.float32), x=x, u=np.zeros(n, np.float32),
+                         spacing=s, v1=np.zeros(n), v2=np.zeros(n), collided=np.bool_(collided),
+                         t_collision=np.float32(np.inf))  # fmt: skip
+
+
+def test_summarize_on_hand_computed_trajectories():
+    # from behind s̄ = 10 m: the spacing dips to 8.5 m (1.5 m past s̄, away from the start),
+    # is last outside the 0.5 m band around its final value (10.0) at t = 3 s, so it settles
+    # at t = 4 s; the tail (the last quarter: frames 6..9) has |x2| <= 0.1 m
+    s = [14.0, 12.0, 9.0, 8.5, 9.6, 10.3, 10.1, 9.9, 10.0, 10.0]
+    x3 = [0, 0, 0, 0, 0, 0, 0.3, -0.4, 0, 0]
+    out = summarize(_hand_trajectory(s, x3), 10.0)
+    assert float(out.overshoot_m) == pytest.approx(1.5)
+    assert float(out.settling_time_s) == pytest.approx(4.0)
+    assert float(out.steady_state_error_m) == pytest.approx(0.0, abs=1e-6)
+    assert float(out.ultimate_bound_m) == pytest.approx(0.1, abs=1e-6)
+    assert float(out.ultimate_bound_state) == pytest.approx(np.hypot(0.1, 0.4), abs=1e-6)
+    assert float(out.min_spacing_m) == pytest.approx(8.5)
+    # from too close: overshoot is the excursion beyond s̄ on the far side (11.2 - 10)
+    out = summarize(_hand_trajectory([6.0, 8.0, 11.2, 10.6, 10.2, 10.0, 10.0, 10.0, 10.0]), 10.0)
+    assert float(out.overshoot_m) == pytest.approx(1.2, abs=1e-6)
+    assert float(out.settling_time_s) == pytest.approx(4.0)  # last outside at t = 3 s (10.6 m)
+    # never settling and a collision both give an infinite settling time
+    out = summarize(_hand_trajectory([10.0, 13.0] * 5), 10.0)
+    assert not np.isfinite(float(out.settling_time_s))
+    out = summarize(_hand_trajectory([10.0] * 8, collided=True), 10.0)
+    assert not np.isfinite(float(out.settling_time_s)) and float(out.overshoot_m) == 0.0
+
+
+@struct.dataclass
+class _LowPass(jp.AbstractController):
+    """A pixel controller whose force is low-passed frame to frame: a new controller is one
+    class with its own memory, and the loop needs no change."""
+
+    stateful: ClassVar[bool] = True
+    inner: PixelController = PixelController(PAPER_GAIN, "generalized")
+    a: float = 0.5
+
+    def init(self, obs):
+        return jnp.zeros((), obs.x.dtype)
+
+    def step(self, state, obs):
+        u = self.a * state + (1.0 - self.a) * self.inner(obs)
+        return u, u
+
+
+def test_a_new_controller_is_one_class():
+    dyn, cfg = CarFollowing(sbar=12.0), SimConfig(duration=2.0, fps=10.0)
+    plain = simulate(SCENE, dyn, _LowPass().inner, INIT, config=cfg)
+    np.testing.assert_allclose(simulate(SCENE, dyn, _LowPass(a=0.0), INIT, config=cfg).x, plain.x)
+    low = simulate(SCENE, dyn, _LowPass(a=0.5), INIT, config=cfg)
+    assert float(low.u[0]) == pytest.approx(0.5 * float(plain.u[0]), rel=1e-6)
+    # u_k = 0.5 u_{k-1} + 0.5 u_raw(x_k), checked against the raw force at the run's own states
+    raw = jax.vmap(lambda x: _LowPass().inner(jp.observe(SCENE, dyn, OracleReference(), x,
+                                                         x[3], cfg.dt)))(low.x)  # fmt: skip
+    np.testing.assert_allclose(low.u[1:], 0.5 * low.u[:-1] + 0.5 * raw[1:], rtol=1e-5, atol=1e-3)
+    with pytest.raises(jp.JaxpixError, match="carries memory between frames"):
+        simulate(SCENE, dyn, _LowPass(), INIT, config=SimConfig(2.0, 10.0, mode="continuous"))
+    with pytest.raises(jp.JaxpixError, match="must be an AbstractController"):
+        simulate(SCENE, dyn, lambda obs: 0.0, INIT, config=cfg)
+
+
+def test_simulate_takes_any_diffrax_solver():
+    import diffrax
+
+    dyn, x0 = CarFollowing(sbar=12.0), jp.InitialState(10.0, 5.0, 4.0)
+    ctrl = LinearFeedback((0.0, -300.0, 900.0))
+    cfg = SimConfig(duration=2.0, fps=10.0, substeps=1)
+    tsit5 = simulate(SCENE, dyn, ctrl, x0, config=cfg)
+    euler = simulate(SCENE, dyn, ctrl, x0, config=SimConfig(2.0, 10.0, substeps=64),
+                     solver=diffrax.Euler())  # fmt: skip
+    heun = simulate(SCENE, dyn, ctrl, x0, config=SimConfig(2.0, 10.0, substeps=8),
+                    solver=diffrax.Heun())  # fmt: skip
+    # Euler's first-order error shrinks with the step; Heun's second-order one is smaller still
+    e_euler = float(jnp.max(jnp.abs(euler.x - tsit5.x)))
+    e_heun = float(jnp.max(jnp.abs(heun.x - tsit5.x)))
+    assert 0 < e_heun < e_euler < 0.05
+    with pytest.raises(jp.JaxpixError, match="must be a diffrax solver"):
+        simulate(SCENE, dyn, ctrl, x0, config=cfg, solver="tsit5")

@@ -15,9 +15,9 @@ from jaxpix.checkpoints import save_checkpoint
 from jaxpix.dataset import StreamConfig, sample_views
 from jaxpix.quality import Case, ControlCurves, control_curves, control_metrics, epsilon2
 from jaxpix.synthesizer import FlowNet, SamplerGrid, SynthConfig, Synthesizer, grid_sample, warp
-from train.finetune import finetune, run_stage
-from train.objectives import LossConfig, Penalty, control_errors, loss_terms
-from train.trainer import TrainState
+from jaxpix.train.finetune import finetune, run_stage
+from jaxpix.train.objectives import LossConfig, Penalty, control_errors, loss_terms
+from jaxpix.train.trainer import TrainState
 
 TINY = SynthConfig(size=16, width_mult=0.25, name="tiny")
 STREAM = StreamConfig(extra_streets=2, size=16)
@@ -287,8 +287,9 @@ def test_run_stage_resumes_after_a_crash_as_if_uninterrupted(tmp_path):
         run_stage(tmp_path / "b", {"k": 2}, state0, make(), ev, **kw)
 
 
+@pytest.mark.slow
 def test_finetune_resumes_after_a_crash_bit_identical(tmp_path, monkeypatch):
-    import train.finetune as ft
+    import jaxpix.train.finetune as ft
 
     init = tmp_path / "init"
     save_checkpoint(init, 0, _random_synth(2).params,
@@ -322,7 +323,7 @@ def test_finetune_resumes_after_a_crash_bit_identical(tmp_path, monkeypatch):
 
 
 def test_closed_loop_cost_gradient_matches_finite_differences():
-    from train.closedloop import LoopConfig, loop_cost, sample_episodes
+    from jaxpix.train.closedloop import LoopConfig, loop_cost, sample_episodes
 
     loop = LoopConfig(episodes=2, duration=0.5, fps=10.0, s0_range=(8.0, 14.0))
     sim = jp.SimConfig(duration=loop.duration, fps=loop.fps)

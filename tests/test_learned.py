@@ -33,7 +33,21 @@ def exported(tmp_path_factory):
     return out, synth
 
 
-def test_load_exported_and_training_checkpoints(exported, tmp_path):
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory):
+    """A tiny training directory (params and optimizer state), two steps."""
+    from jaxpix.train.loop import train
+
+    data = DataConfig(
+        streets=("downtown",), colours=("red",), sbars=(10.0,), s_first=8.0, s_last=12.0,
+        s_step=2.0, size=16,
+    )  # fmt: skip
+    out = tmp_path_factory.mktemp("run")
+    train(out, config="tiny", steps=2, batch=2, data=data, progress=False)
+    return out
+
+
+def test_load_exported_and_training_checkpoints(exported, trained, tmp_path):
     out, synth = exported
     loaded = jp.load_synthesizer(out)
     assert loaded.config == TINY and jp.checkpoint_info(out)["step"] == 7
@@ -41,18 +55,11 @@ def test_load_exported_and_training_checkpoints(exported, tmp_path):
     f = jax.jit(lambda s, x: s(x, 15.0))
     np.testing.assert_array_equal(f(loaded, img), f(synth, img))
     # a training directory (params + optimizer state) loads, and exports to the same network
-    from train.loop import train
-
-    data = DataConfig(
-        streets=("downtown",), colours=("red",), sbars=(10.0,), s_first=8.0, s_last=12.0,
-        s_step=2.0, size=16,
-    )  # fmt: skip
-    train(tmp_path / "run", config="tiny", steps=2, batch=2, data=data, progress=False)
-    trained = jp.load_synthesizer(tmp_path / "run")
-    jp.export_synthesizer(tmp_path / "run", tmp_path / "export")
+    net = jp.load_synthesizer(trained)
+    jp.export_synthesizer(trained, tmp_path / "export")
     again = jp.load_synthesizer(tmp_path / "export")
     assert jp.checkpoint_info(tmp_path / "export")["kind"] == "params"
-    np.testing.assert_array_equal(f(trained, img), f(again, img))
+    np.testing.assert_array_equal(f(net, img), f(again, img))
 
 
 def test_load_errors(tmp_path, exported):
@@ -85,6 +92,18 @@ def test_shipped_checkpoint_loads_and_synthesizes():
     hat = jax.jit(lambda s, y: s(y, 15.0))(synth, y)
     # at s = sbar the reference is the camera image itself; the network must nearly copy it
     assert hat.shape == y.shape and float(jnp.abs(hat - y).mean()) < 0.01
+    # off s̄ it must beat copying the camera image, on a training and a held-out street
+    from jaxpix.analysis.openloop import evaluate
+
+    cases = [
+        {"split": "held-out", "street": "harbour", "colour": "blue", "position": 37.0},
+        {"split": "train", "street": "downtown", "colour": "red", "position": 0.0},
+    ]
+    s_grid = np.array([6.0, 14.0, 30.0, 40.0])
+    rows, _ = evaluate(synth, cases=cases, sbars=(10.0, 20.0), s_grid=s_grid, progress=False)
+    assert len(rows) == 4
+    for r in rows:
+        assert r["l1"] < 0.9 * r["copy_l1"] and r["psnr_db"] > r["copy_psnr_db"] + 1.5, r
 
 
 def test_identity_synthesizer_gives_zero_plain_control():
@@ -139,7 +158,7 @@ def test_nearest_root_against_analytic():
 
 
 def test_openloop_identity_equals_copy_baseline():
-    from analysis.openloop import evaluate
+    from jaxpix.analysis.openloop import evaluate
 
     case = {"split": "t", "street": "downtown", "colour": "red", "position": 0.0}
     rows, _ = evaluate(
@@ -150,7 +169,7 @@ def test_openloop_identity_equals_copy_baseline():
     assert row["psnr_db"] == pytest.approx(row["copy_psnr_db"], rel=1e-5)
 
 
-def test_cli_synth_and_export(tmp_path, exported, capsys):
+def test_cli_synth_and_export(tmp_path, exported, trained, capsys):
     out, _ = exported
     view, sheet = tmp_path / "v.png", tmp_path / "s.png"
     argv = ["synth", "--checkpoint", str(out), "--spacing", "20", "--sbar", "10"]
@@ -163,13 +182,25 @@ def test_cli_synth_and_export(tmp_path, exported, capsys):
     assert "--sbar must be a positive" in capsys.readouterr().err
     assert cli.main(["synth", "--checkpoint", str(tmp_path / "none")]) == 2
     assert "no checkpoint" in capsys.readouterr().err
+    # export: the parameters alone, the same network, a third of the training directory
+    assert cli.main(["export", str(trained), "-o", str(tmp_path / "e")]) == 0
+    assert "wrote" in capsys.readouterr().out
+    a, b = jp.load_synthesizer(trained), jp.load_synthesizer(tmp_path / "e")
+    for x, y in zip(jax.tree.leaves(a.params), jax.tree.leaves(b.params), strict=True):
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+    size = lambda d: sum(f.stat().st_size for f in d.rglob("*") if f.is_file())  # noqa: E731
+    assert size(tmp_path / "e") < 0.6 * size(trained)
+    assert jp.checkpoint_info(tmp_path / "e")["kind"] == "params"
+    assert cli.main(["export", str(tmp_path / "nowhere"), "-o", str(tmp_path / "f")]) == 2
+    assert "no checkpoint" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_analyze_report_has_every_number_and_no_nan(tmp_path, exported):
     import json
     import warnings
 
-    from analysis.analyze import AnalyzeSettings, analyze
+    from jaxpix.analysis.analyze import AnalyzeSettings, analyze
 
     out, _ = exported
     settings = AnalyzeSettings(
@@ -198,7 +229,7 @@ def test_analyze_report_has_every_number_and_no_nan(tmp_path, exported):
 
 
 def test_analyze_every_run_collides(tmp_path, exported):
-    from analysis.analyze import AnalyzeSettings, analyze
+    from jaxpix.analysis.analyze import AnalyzeSettings, analyze
 
     settings = AnalyzeSettings(
         sbar=10.0, streets=("harbour",), s_step=1.0, grid=(2, 1), x2_range=(8.0, 8.5),
@@ -211,10 +242,14 @@ def test_analyze_every_run_collides(tmp_path, exported):
     assert "NaN" not in (tmp_path / "c" / "report.json").read_text()
 
 
-def test_demo_quick_writes_everything(tmp_path, exported):
-    from analysis.demo import demo
+@pytest.mark.slow
+def test_demo_quick_writes_everything(tmp_path, exported, capsys):
+    import json
 
-    summary = demo(tmp_path / "d", checkpoint=str(exported[0]), quick=True, progress=False)
+    argv = ["demo", "--quick", "--checkpoint", str(exported[0]), "-o", str(tmp_path / "d")]
+    assert cli.main(argv) == 0
+    assert "report.md" in capsys.readouterr().out
+    summary = json.loads((tmp_path / "d" / "demo.json").read_text())
     for name in ("report.md", "demo.json", "fig9.png", "sweep.png", "loop.gif",
                  "analysis/report.md"):  # fmt: skip
         assert (tmp_path / "d" / name).stat().st_size > 100, name

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import jaxpix as jp
-from jaxpix import renderer
+from jaxpix import renderer, scene
 
 CAM = jp.Camera(width=48, height=40)  # not square on purpose
 RED = jp.get_leader("red")
@@ -35,9 +35,9 @@ def _pinhole(camera, x, y, z):
 )
 def test_pinhole_extents(camera):
     f = (camera.width / 2) / np.tan(np.deg2rad(float(camera.fov_deg)) / 2)
-    parts = jax.jit(jp.leader_coverage)
+    parts = jax.jit(renderer.leader_coverage)
     w, h, l = float(RED.width), float(RED.height), float(RED.length)
-    render = jax.jit(jp.render_layers)
+    render = jax.jit(renderer.render_layers)
     street = jp.get_street("downtown")
     for s in np.linspace(5.0, 50.0, 10):
         cov = np.asarray(parts(camera, RED, s))
@@ -53,7 +53,7 @@ def test_pinhole_extents(camera):
         centre = union[:, camera.width // 2 - 1 : camera.width // 2 + 1].sum(0).max()
         assert abs(centre - (v_bottom - v_top)) < 0.5, s
         # The rear face alone: f * (0.58 - 0.12) H / s tall where the silhouette is that face.
-        rear = cov[jp.LEADER_PARTS.index("body_rear")]
+        rear = cov[scene.LEADER_PARTS.index("body_rear")]
         assert abs(rear.sum(0).max() - f * 0.46 * h / s) < 0.5, s
 
 
@@ -66,7 +66,7 @@ def test_quad_coverage_is_exact_area():
         x0, x1 = np.sort(rng.uniform(-0.4, 0.4, 2) * z)
         y0, y1 = np.sort(rng.uniform(2.4 - 0.3 * z, 2.4 + 0.3 * z, 2))
         geom = jnp.array([x0, x1, y0, z, x0, x1, y1, z], jnp.float32)
-        cov = np.asarray(jp.quad_coverage(cam, geom))
+        cov = np.asarray(renderer.quad_coverage(cam, geom))
         area = (f * (x1 - x0) / z) * (f * (y1 - y0) / z)
         assert cov.min() >= 0 and cov.max() <= 1 + 1e-6
         np.testing.assert_allclose(cov.sum(), area, rtol=1e-4, atol=1e-3)
@@ -87,7 +87,7 @@ def test_pulse_matches_brute_force_average():
 
 def test_blocks_match_brute_force_average():
     rng = np.random.default_rng(2)
-    table = jnp.asarray(rng.uniform(0, 1, (2, jp.N_BLOCKS, 2)), jnp.float32)
+    table = jnp.asarray(rng.uniform(0, 1, (2, scene.N_BLOCKS, 2)), jnp.float32)
     length, offset = 7.0, 3.0
     for _ in range(30):
         z, w, side = rng.uniform(-100, 300), rng.uniform(0.05, 120.0), int(rng.integers(2))
@@ -95,23 +95,9 @@ def test_blocks_match_brute_force_average():
             renderer._blocks(jnp.float32(z), jnp.float32(w), offset, length, table, side)
         )
         zs = np.linspace(z - w / 2, z + w / 2, 100001)
-        k = np.floor((zs - offset) / length).astype(int) % jp.N_BLOCKS
+        k = np.floor((zs - offset) / length).astype(int) % scene.N_BLOCKS
         want = np.asarray(table)[side, k].mean(0)
         np.testing.assert_allclose(got, want, atol=2e-3)
-
-
-def test_composite_matches_loop():
-    rng = np.random.default_rng(3)
-    base = rng.uniform(0, 1, (5, 6, 3)).astype(np.float32)
-    cover = rng.uniform(0, 1, (4, 5, 6)).astype(np.float32)
-    colour = rng.uniform(0, 1, (4, 3)).astype(np.float32)
-    image, alpha = jp.composite(base, cover, colour)
-    want, keep = base.copy(), np.ones((5, 6), np.float32)
-    for a, c in zip(cover, colour, strict=True):
-        want = want * (1 - a[..., None]) + a[..., None] * c
-        keep = keep * (1 - a)
-    np.testing.assert_allclose(image, want, rtol=1e-5, atol=1e-6)
-    np.testing.assert_allclose(alpha, 1 - keep, rtol=1e-5, atol=1e-6)
 
 
 def test_image_format(street, render):
@@ -179,7 +165,7 @@ def test_continuity_in_spacing_and_position(street, render):
 
 def test_frozen_background(street, render):
     a, b = render(CAM, street, RED, 8.0, 5.0), render(CAM, street, RED, 25.0, 5.0)
-    parts = jax.jit(jp.leader_coverage)
+    parts = jax.jit(renderer.leader_coverage)
     away = (parts(CAM, RED, 8.0).sum(0) == 0) & (parts(CAM, RED, 25.0).sum(0) == 0)
     assert float(away.mean()) > 0.8
     np.testing.assert_array_equal(np.asarray(a)[away], np.asarray(b)[away])
@@ -238,10 +224,28 @@ def test_streets_are_distinct_and_split():
     for i in range(len(views)):
         for j in range(i):
             assert np.abs(views[i] - views[j]).mean() > 0.03, (i, j)
-    # a seed is deterministic
-    np.testing.assert_array_equal(
-        np.asarray(jp.make_street(77).block_colour), np.asarray(jp.make_street(77).block_colour)
-    )
+
+
+_STREET_HASH = (
+    "import hashlib, jax, numpy as np, jaxpix as jp; print(hashlib.sha256(b''.join("
+    "np.asarray(a).tobytes() for a in jax.tree.leaves(jp.make_street(77)))).hexdigest())"
+)
+
+
+def test_a_street_seed_gives_the_same_street_in_another_process():
+    import hashlib
+    import os
+    import subprocess
+    import sys
+
+    env = {**os.environ, "PYTHONHASHSEED": "12345"}  # another string-hash seed, too
+    out = subprocess.run([sys.executable, "-c", _STREET_HASH], capture_output=True, text=True,
+                         timeout=300, env=env)  # fmt: skip
+    assert out.returncode == 0, out.stderr[-2000:]
+    leaves = jax.tree.leaves(jp.make_street(77))
+    here = hashlib.sha256(b"".join(np.asarray(a).tobytes() for a in leaves)).hexdigest()
+    assert out.stdout.strip() == here
+    assert not np.array_equal(jp.make_street(78).block_colour, jp.make_street(77).block_colour)
 
 
 def test_pitch_keeps_image_valid(street):
@@ -250,8 +254,17 @@ def test_pitch_keeps_image_valid(street):
     img = render(cam, street, RED, 9.0, 1.0)
     assert np.isfinite(np.asarray(img)).all()
     level = render(jp.Camera(width=32, height=24), street, RED, 9.0, 1.0)
-    # looking down shows more road: the image's lower half darkens towards the asphalt
-    assert float(img[12:].mean()) != pytest.approx(float(level[12:].mean()), abs=1e-3)
+    # looking down shows more road and less sky: count the pixels near each colour
+    img, level = np.asarray(img), np.asarray(level)
+
+    def near(im, c):  # the fraction of pixels within 0.06 of colour c
+        return float(np.mean(np.linalg.norm(im - np.asarray(c), axis=-1) < 0.06))
+
+    def sky(im):  # the fraction of blue-dominated pixels
+        return float(np.mean(im[..., 2] > im[..., 0] + 0.05))
+
+    assert near(img, street.road_colour) > near(level, street.road_colour) + 0.03
+    assert sky(img) < sky(level)
 
 
 @pytest.mark.parametrize(

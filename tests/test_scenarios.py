@@ -7,7 +7,7 @@ import pytest
 import scipy.integrate
 
 import jaxpix as jp
-from analysis import braking, fig9, seed_plant
+from jaxpix.analysis import braking, fig9, seed_plant
 
 CAM = jp.Camera(width=12, height=12)
 SCENE = jp.Scene(CAM, jp.get_street("downtown"), jp.get_leader("red"))

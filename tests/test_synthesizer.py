@@ -4,6 +4,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxpix import layers
 from jaxpix import synthesizer as syn
 
 
@@ -32,12 +33,12 @@ def test_transposed_conv_forms_equal_the_definition():
         w = rng.normal(size=(4, 4, 3, 4)).astype(np.float32)
         b = rng.normal(size=(4,)).astype(np.float32)
         want = _deconv_loop(x, w, b)
-        np.testing.assert_allclose(syn.conv_transpose_plain(x, w, b), want, atol=1e-4)
-        np.testing.assert_allclose(syn.conv_transpose_subpixel(x, w, b), want, atol=1e-4)
-        np.testing.assert_allclose(syn.conv_transpose_phases(x, w, b), want, atol=1e-4)
+        np.testing.assert_allclose(layers.conv_transpose_plain(x, w, b), want, atol=1e-4)
+        np.testing.assert_allclose(layers.conv_transpose_subpixel(x, w, b), want, atol=1e-4)
+        np.testing.assert_allclose(layers.conv_transpose_phases(x, w, b), want, atol=1e-4)
         if h == 1:
             np.testing.assert_allclose(
-                syn.first_deconv_dense(x[:, :, :1], w, b),
+                layers.first_deconv_dense(x[:, :, :1], w, b),
                 _deconv_loop(x[:, :, :1], w, b),
                 atol=1e-4,
             )
@@ -61,9 +62,9 @@ def test_few_channel_conv_equals_xla_conv_with_its_gradient():
         x = jnp.asarray(rng.normal(size=(2, 9, 8, cin)), jnp.float32)
         w = jnp.asarray(rng.normal(size=(k, k, cin, cout)), jnp.float32)
         pads = ((1, 0), (1, 1)) if k == 2 else ((1, 1), (1, 1))
-        assert cin * cout <= syn.SMALL_CONV  # the fused form is taken
+        assert cin * cout <= layers.SMALL_CONV  # the fused form is taken
         _same_value_and_gradient(
-            lambda a, k, fast, s=stride, p=pads: syn.conv2d(a, k, s, p, fast), x, w, 1e-4
+            lambda a, k, fast, s=stride, p=pads: layers.conv2d(a, k, s, p, fast), x, w, 1e-4
         )
 
 
@@ -73,7 +74,7 @@ def test_strided_conv_gradient_through_the_fast_transpose():
         x = jnp.asarray(rng.normal(size=(2, h, h, 3)), jnp.float32)
         w = jnp.asarray(rng.normal(size=(4, 4, 3, 5)), jnp.float32)
         _same_value_and_gradient(
-            lambda a, k, fast: syn.conv(a, k, jnp.zeros(5), 2, 1, fast), x, w, 2e-4
+            lambda a, k, fast: layers.conv(a, k, jnp.zeros(5), 2, 1, fast), x, w, 2e-4
         )
 
 
@@ -83,7 +84,7 @@ def test_dense_bottleneck_equals_the_strided_conv():
     w = rng.normal(size=(4, 4, 5, 6)).astype(np.float32)
     b = rng.normal(size=(6,)).astype(np.float32)
     np.testing.assert_allclose(
-        syn.bottleneck_conv_dense(x, w, b), syn.conv(x, w, b, 2, 1), atol=1e-4
+        layers.bottleneck_conv_dense(x, w, b), layers.conv(x, w, b, 2, 1), atol=1e-4
     )
 
 

@@ -10,7 +10,7 @@ import pytest
 import jaxpix as jp
 from jaxpix.dataset import DataConfig, make_dataset
 from jaxpix.synthesizer import FlowNet, SynthConfig
-from train.trainer import TrainState, init_state, l1_loss, make_train_step
+from jaxpix.train.trainer import TrainState, init_state, l1_loss, make_train_step
 
 SMALL = DataConfig(
     streets=("downtown", "dusk"),
@@ -70,7 +70,7 @@ def test_train_step_lowers_the_l1_loss():
 
 
 def test_training_resumes_from_its_checkpoint(tmp_path):
-    from train.loop import train
+    from jaxpix.train.loop import train
 
     data = DataConfig(
         streets=("downtown",),
@@ -81,38 +81,29 @@ def test_training_resumes_from_its_checkpoint(tmp_path):
         s_step=2.0,
         size=16,
     )
-    first = train(
-        tmp_path,
-        config="tiny",
-        steps=4,
-        batch=4,
-        eval_every=2,
-        checkpoint_every=2,
-        data=data,
-        progress=False,
-    )
+    kw = dict(config="tiny", batch=4, eval_every=2, checkpoint_every=2, data=data, progress=False)
+    run = tmp_path / "run"
+    first = train(run, steps=4, **kw)
     assert first == {**first, "step": 4, "resumed_from": 0}
-    # "killed" after step 4: a new run on the same directory continues from there
-    again = train(
-        tmp_path,
-        config="tiny",
-        steps=6,
-        batch=4,
-        eval_every=2,
-        checkpoint_every=2,
-        data=data,
-        progress=False,
-    )
+    # "killed" after step 4: a new run on the same directory continues from there, through
+    # the same batches, to the same parameters as a run that was never interrupted
+    again = train(run, steps=6, **kw)
     assert again["resumed_from"] == 4 and again["step"] == 6
+    whole = train(tmp_path / "whole", steps=6, **kw)
+    assert whole["resumed_from"] == 0
+    resumed, uninterrupted = jp.load_synthesizer(run), jp.load_synthesizer(tmp_path / "whole")
+    for a, b in zip(jax.tree.leaves(resumed.params), jax.tree.leaves(uninterrupted.params),
+                    strict=True):  # fmt: skip
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
     # another schedule cannot continue this optimizer state: a clear error, nothing deleted
     with pytest.raises(jp.JaxpixError, match="schedule"):
-        train(tmp_path, config="tiny", steps=8, batch=4, data=data, schedule="cosine",
+        train(run, config="tiny", steps=8, batch=4, data=data, schedule="cosine",
               progress=False)  # fmt: skip
-    steps = [json.loads(line)["step"] for line in (tmp_path / "log.jsonl").read_text().splitlines()]
+    steps = [json.loads(line)["step"] for line in (run / "log.jsonl").read_text().splitlines()]
     assert steps == [2, 4, 6]
     with pytest.raises(jp.JaxpixError, match="holds a model with config"):
         from jaxpix.checkpoints import restore_checkpoint
-        from train.loop import CONFIGS
+        from jaxpix.train.loop import CONFIGS
 
         state = init_state(CONFIGS["tiny"], optax.adam(1e-3), jax.random.key(0))
-        restore_checkpoint(tmp_path, state, {"config": "default"})
+        restore_checkpoint(run, state, {"config": "default"})

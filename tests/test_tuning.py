@@ -8,7 +8,14 @@ import pytest
 import jaxpix as jp
 from jaxpix import cli
 from jaxpix.gains import PDGain, SmoothGain, initial_gain, load_gain, save_gain
-from jaxpix.tuning import CostConfig, closed_loop_cost, evaluate, make_episodes, tune
+from jaxpix.tuning import (
+    CostConfig,
+    TuneOptions,
+    closed_loop_cost,
+    evaluate,
+    make_episodes,
+    tune,
+)
 
 CAM = jp.Camera(width=16, height=16)
 SIM = jp.SimConfig(duration=1.5, fps=10.0)
@@ -24,6 +31,7 @@ def _episodes(n=2, seed=0):
 
 
 # scalar and (H, W, 3) map gradients through the loop: tests/test_closedloop.py
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["smooth", "pd"])
 def test_gradient_matches_finite_differences(name):
     with jax.enable_x64(True):
@@ -115,13 +123,13 @@ def test_tune_lowers_the_validation_cost_and_keeps_the_best(tmp_path):
     saved = []
     start = SmoothGain.constant(100.0)  # far too weak: the gradient must raise it
     res = tune(start, CAM, train, val, reference=jp.OracleReference(), sim=SIM, dyn=DYN,
-               steps=6, lr=0.1, eval_every=2, on_improve=lambda g, s: saved.append(s),
+               options=TuneOptions(6, 0.1, 2), on_improve=lambda g, s: saved.append(s),
                progress=False)  # fmt: skip
     v0 = res.history[0]["val_cost"]
     assert res.best_val < v0 and float(res.gain.k) > 100.0 and saved
     ev = evaluate(res.gain, CAM, val, reference=jp.OracleReference(), sim=SIM, dyn=DYN)
     with pytest.raises(jp.JaxpixError, match="learning rate"):
-        tune(start, CAM, train, val, reference=jp.OracleReference(), sim=SIM, lr=-1.0)
+        TuneOptions(lr=-1.0)
     assert ev["cost"] == pytest.approx(res.best_val, rel=1e-4) and ev["runs"] == 2
 
 
@@ -148,13 +156,14 @@ def test_cli_tune_and_gain_file(tmp_path, capsys):
 
 def test_tune_resumes_where_it_stopped(tmp_path):
     train = val = _episodes(2, 0)
-    kw = dict(reference=jp.OracleReference(), sim=SIM, dyn=DYN, lr=0.1, eval_every=2,
+    kw = dict(reference=jp.OracleReference(), sim=SIM, dyn=DYN,
               progress=False)  # fmt: skip
     start = SmoothGain.constant(100.0)
-    whole = tune(start, CAM, train, val, steps=4, **kw)
-    first = tune(start, CAM, train, val, steps=2, state_dir=tmp_path / "s", **kw)
+    opts = lambda steps, lr=0.1: TuneOptions(steps, lr, eval_every=2)  # noqa: E731
+    whole = tune(start, CAM, train, val, options=opts(4), **kw)
+    first = tune(start, CAM, train, val, options=opts(2), state_dir=tmp_path / "s", **kw)
     assert first.steps_run == 2
-    again = tune(start, CAM, train, val, steps=4, state_dir=tmp_path / "s", **kw)
+    again = tune(start, CAM, train, val, options=opts(4), state_dir=tmp_path / "s", **kw)
     assert again.steps_run == 2  # steps 3 and 4 only
     for a, b in zip(jax.tree_util.tree_leaves(again.gain), jax.tree_util.tree_leaves(whole.gain),
                     strict=True):  # fmt: skip
@@ -162,7 +171,19 @@ def test_tune_resumes_where_it_stopped(tmp_path):
     assert [h["step"] for h in again.history] == [h["step"] for h in whole.history]
     np.testing.assert_allclose(again.best_val, whole.best_val, rtol=1e-5)
     with pytest.raises(jp.JaxpixError, match="holds a tuning run with settings"):
-        tune(start, CAM, train, val, steps=6, state_dir=tmp_path / "s", **{**kw, "lr": 0.2})
+        tune(start, CAM, train, val, options=opts(6, 0.2), state_dir=tmp_path / "s", **kw)
+
+
+def test_tune_stops_early_when_the_validation_cost_stalls():
+    train = val = _episodes(2, 0)
+    # steps of 1e-12 scaled units leave float32 parameters (about 0.1, 0 and 1) unchanged, so
+    # the validation cost cannot improve: two validations without gain stop a patience-2 run
+    opts = TuneOptions(steps=20, lr=1e-12, eval_every=1, patience=2)
+    res = tune(SmoothGain.constant(100.0), CAM, train, val, reference=jp.OracleReference(),
+               sim=SIM, dyn=DYN, options=opts, progress=False)  # fmt: skip
+    assert res.stopped == "early stop at step 2: no validation gain in 2 checks"
+    assert res.steps_run == 2 and [h["step"] for h in res.history] == [0, 1, 2]
+    assert res.best_val == res.history[0]["val_cost"] == res.history[2]["val_cost"]
 
 
 def test_a_diverging_run_keeps_its_last_good_gain():
@@ -170,12 +191,13 @@ def test_a_diverging_run_keeps_its_last_good_gain():
     start = SmoothGain.constant(100.0)
     # one Adam step of 1e30 scaled units sends the gain to about 1e32: the cost is not finite
     res = tune(start, CAM, train, val, reference=jp.OracleReference(), sim=SIM, dyn=DYN,
-               steps=3, lr=1e30, eval_every=1, progress=False)  # fmt: skip
+               options=TuneOptions(3, 1e30, 1), progress=False)  # fmt: skip
     assert "diverged at step" in res.stopped and "kept the last good gain" in res.stopped
     assert all(bool(jnp.all(jnp.isfinite(v))) for v in jax.tree_util.tree_leaves(res.gain))
     assert float(res.gain.k) == pytest.approx(100.0) and res.steps_run <= 1
 
 
+@pytest.mark.slow
 def test_diagnose_names_the_terms_with_a_non_finite_gradient():
     from jaxpix.tuning import diagnose
 

@@ -14,7 +14,7 @@ so the learned loop learns to follow the exact one, the quantity the Fig. 9 targ
 The anchor keeps the images from drifting where the episodes do not look. Resumable as
 ``train.finetune`` (the same stage loop).
 
-    python -m train.closedloop -o runs/loop --init DIR --steps 40
+    python -m jaxpix.train.closedloop -o runs/loop --init DIR --steps 40
 """
 
 from __future__ import annotations
@@ -31,23 +31,17 @@ import optax
 
 from jaxpix.camera import Camera
 from jaxpix.closedloop import SimConfig, simulate
-from jaxpix.control import (
-    CONTROLLERS,
-    PAPER_GAIN,
-    LearnedReference,
-    OracleReference,
-    PixelController,
-    Scene,
-)
+from jaxpix.control import PAPER_GAIN, ErrorKind, PixelController
 from jaxpix.dataset import StreamConfig, sample_colours, sample_views
 from jaxpix.dynamics import InitialState, Plant, plant
-from jaxpix.errors import JaxpixError
+from jaxpix.errors import JaxpixError, as_enum
 from jaxpix.pretrained import DEFAULT_CHECKPOINT, load_synthesizer
-from jaxpix.scene import HELDOUT_STREETS, Leader, stack
+from jaxpix.reference import LearnedReference, OracleReference
+from jaxpix.scene import HELDOUT_STREETS, Leader, Scene, stack
 from jaxpix.synthesizer import Synthesizer
-from train.finetune import check_stage_args, run_stage, stage_cli
-from train.objectives import LossConfig, loss_terms
-from train.trainer import TrainState, fresh_arrays
+from jaxpix.train.finetune import check_stage_args, run_stage, stage_cli
+from jaxpix.train.objectives import LossConfig, loss_terms
+from jaxpix.train.trainer import TrainState, fresh_arrays
 
 
 @dataclasses.dataclass(frozen=True)
@@ -63,15 +57,14 @@ class LoopConfig:
     fps: float = 10.0
     s0_range: tuple = (6.0, 40.0)
     sbar_range: tuple = (10.0, 30.0)
-    kind: str = "generalized"
+    kind: ErrorKind = ErrorKind.GENERALIZED
     u_weight: float = 1.0
     anchor: float = 1.0
     anchor_batch: int = 16
     anchor_loss: LossConfig = LossConfig()
 
     def __post_init__(self):
-        if self.kind not in CONTROLLERS:
-            raise JaxpixError(f"unknown error image {self.kind!r}; use one of {CONTROLLERS}")
+        object.__setattr__(self, "kind", as_enum(ErrorKind, self.kind, "error image"))
         if not (self.u_weight >= 0 and self.anchor >= 0 and self.anchor_batch >= 1):
             raise JaxpixError("u_weight and anchor must be >= 0 and anchor_batch >= 1")
         if not 0 < self.sbar_range[0] <= self.sbar_range[1]:

@@ -7,7 +7,7 @@ spacings out to 80 m and s̄ in [8, 32] m (``jaxpix.dataset.StreamConfig``). The
 step k is drawn from ``fold_in(key(seed), k)``, so a run killed and started again on the same
 directory resumes from its newest checkpoint and continues exactly as an uninterrupted run.
 
-    python -m train.finetune -o runs/control --steps 3000 [--control 0.1] [--init DIR]
+    python -m jaxpix.train.finetune -o runs/control --steps 3000 [--control 0.1] [--init DIR]
 
 writes orbax checkpoints (parameters, optimizer state, step, settings) and ``log.jsonl``
 (step, train loss terms, held-out loss terms); ``--export DIR`` writes the params-only
@@ -33,7 +33,7 @@ from tqdm.auto import tqdm
 from jaxpix.checkpoints import latest_step, restore_checkpoint, save_checkpoint
 from jaxpix.dataset import StreamConfig, sample_views
 from jaxpix.errors import JaxpixError
-from jaxpix.images import atomic_write
+from jaxpix.files import atomic_write
 from jaxpix.pretrained import (
     DEFAULT_CHECKPOINT,
     checkpoint_info,
@@ -42,8 +42,8 @@ from jaxpix.pretrained import (
 )
 from jaxpix.scene import HELDOUT_STREETS
 from jaxpix.synthesizer import Synthesizer
-from train.objectives import LossConfig, Penalty, loss_terms
-from train.trainer import TrainState, fresh_arrays
+from jaxpix.train.objectives import LossConfig, Penalty, loss_terms
+from jaxpix.train.trainer import TrainState, fresh_arrays
 
 EVAL_BATCH = 64
 

@@ -9,6 +9,7 @@ and it continues from the newest checkpoint.
 from __future__ import annotations
 
 import dataclasses
+import enum
 import json
 import time
 from pathlib import Path
@@ -20,11 +21,11 @@ from tqdm.auto import tqdm
 
 from jaxpix.checkpoints import latest_step, restore_checkpoint, save_checkpoint
 from jaxpix.dataset import DataConfig, make_dataset
-from jaxpix.errors import JaxpixError
-from jaxpix.images import atomic_write
+from jaxpix.errors import JaxpixError, as_enum
+from jaxpix.files import atomic_write
 from jaxpix.scene import HELDOUT_STREETS
 from jaxpix.synthesizer import SynthConfig
-from train.trainer import init_state, l1_loss, make_train_step
+from jaxpix.train.trainer import init_state, l1_loss, make_train_step
 
 CONFIGS = {
     "paper": SynthConfig(size=128, width_mult=1.0, name="paper"),
@@ -37,6 +38,13 @@ def get_config(name: str) -> SynthConfig:
     if name not in CONFIGS:
         raise JaxpixError(f"unknown synthesizer config {name!r}; use one of {', '.join(CONFIGS)}")
     return CONFIGS[name]
+
+
+class Schedule(enum.StrEnum):
+    """The learning rate over training."""
+
+    CONSTANT = "constant"  # the paper's
+    COSINE = "cosine"  # decays to 0 at the last step
 
 
 def _batches(n: int, batch: int, epoch: int, seed: int):
@@ -57,13 +65,14 @@ def train(
     checkpoint_every: int = 200,
     seed: int = 0,
     data: DataConfig | None = None,
-    schedule: str = "constant",
+    schedule: Schedule | str = Schedule.CONSTANT,
     progress: bool = True,
 ) -> dict:
     """Train to ``steps`` updates in total, resuming from ``out_dir`` if it holds a checkpoint.
     Writes checkpoints and ``log.jsonl`` (step, train loss, held-out loss) to ``out_dir``.
     ``schedule``: "constant" (the paper's) or "cosine" (decay to 0 at ``steps``)."""
     cfg = get_config(config)
+    schedule = as_enum(Schedule, schedule, "schedule")
     # the schedule shapes the optimizer state: resuming with another one must say so plainly
     # (not fail later as an unreadable, "corrupt" checkpoint)
     meta = {"config": config, **cfg.to_meta(), "schedule": schedule}
@@ -76,12 +85,9 @@ def train(
     ds, ds_eval = make_dataset(data), make_dataset(held)
     if len(ds) < batch:
         raise JaxpixError(f"batch {batch} is larger than the data set ({len(ds)} tuples)")
-    if schedule == "constant":
-        opt = optax.adam(lr)
-    elif schedule == "cosine":
-        opt = optax.adam(optax.cosine_decay_schedule(lr, steps))
-    else:
-        raise JaxpixError(f"unknown schedule {schedule!r}; use constant or cosine")
+    opt = optax.adam(
+        lr if schedule is Schedule.CONSTANT else optax.cosine_decay_schedule(lr, steps)
+    )
     state = init_state(cfg, opt, jax.random.key(seed))
     start = 0
     if latest_step(out) is not None:

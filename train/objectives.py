@@ -24,7 +24,7 @@ import enum
 import jax.numpy as jnp
 import optax
 
-from jaxpix.control import PAPER_GAIN
+from jaxpix.control import PAPER_GAIN, ErrorKind, error_image, force_error
 from jaxpix.dataset import ViewBatch
 from jaxpix.errors import JaxpixError
 from jaxpix.synthesizer import Synthesizer
@@ -81,13 +81,13 @@ class LossConfig:
 def control_errors(gain, y, ybar_hat, y0_hat, ybar, y0, clip=None):
     """Per sample: (Δu_plain, Δu_generalized) in throttle, learned minus exact (each force
     clipped to ±``clip`` first, if given)."""
-    mean = lambda a: jnp.mean(a, axis=(1, 2, 3))  # noqa: E731
     c = (lambda u: u) if clip is None else (lambda u: jnp.clip(u, -clip, clip))
-    d_plain = c(gain * mean(ybar_hat - y)) - c(gain * mean(ybar - y))
-    d_gen = c(gain * mean(jnp.abs(y - y0_hat) - jnp.abs(ybar_hat - y0_hat))) - c(
-        gain * mean(jnp.abs(y - y0) - jnp.abs(ybar - y0))
-    )
-    return d_plain, d_gen
+
+    def delta(kind):  # throttle: force_error with force_max = 1
+        u = lambda yb, bg: force_error(1.0, gain, error_image(kind, yb, y, bg), axis=(1, 2, 3))  # noqa: E731
+        return c(u(ybar_hat, y0_hat)) - c(u(ybar, y0))
+
+    return delta(ErrorKind.PLAIN), delta(ErrorKind.GENERALIZED)
 
 
 def penalty(config: LossConfig, d):

@@ -13,7 +13,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from jaxpix.synthesizer import FlowNet, SynthConfig, Synthesizer
+from jaxpix.synthesizer import SynthConfig, Synthesizer
 
 
 class TrainState(NamedTuple):
@@ -39,8 +39,7 @@ def fresh_arrays(tree):
 
 
 def init_state(config: SynthConfig, optimizer: optax.GradientTransformation, key) -> TrainState:
-    x = jnp.zeros((1, config.size, config.size, 3))
-    params = FlowNet(config).init(key, x, jnp.zeros((1,)))
+    params = Synthesizer.init(config, key).params
     return TrainState(params, optimizer.init(params), jnp.asarray(0))
 
 

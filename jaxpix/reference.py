@@ -1,0 +1,118 @@
+"""References: where the controller's ``ybar`` (and the background ``y0``) come from.
+
+A reference maps the current frame to the view the camera *should* see at the desired spacing
+s̄ (metres) and to the view without the car. ``OracleReference`` renders both exactly (the
+paper's Problem 1); ``LearnedReference`` synthesizes them from the frame with the trained
+network (Problem 2), every frame, inside the loop's graph. Images are H x W x 3 in [0, 1].
+"""
+
+from __future__ import annotations
+
+import abc
+import enum
+from typing import Self
+
+from flax import struct
+from jaxtyping import Array, Float
+
+from jaxpix.camera import Camera
+from jaxpix.errors import as_enum, check_finite
+from jaxpix.renderer import draw_leader, render_background
+from jaxpix.scene import Scene
+from jaxpix.synthesizer import Synthesizer
+
+Image = Float[Array, "H W 3"]
+
+
+class BackgroundSource(enum.StrEnum):
+    """Where a learned reference takes the generalized error's background ``y0`` from."""
+
+    SYNTH = "synth"  # I_Syn(s0, y): the car pushed far away by the network (the paper's idea)
+    RENDER = "render"  # the street rendered without the car (exact, static)
+
+
+class AbstractReference(abc.ABC):
+    """The interface of a reference: ``__call__`` from the frame alone (as a learned
+    synthesizer works) and ``observe``, which also renders the frame. Subclasses are pytrees
+    (``flax.struct.dataclass``) so that a reference can be vmapped and differentiated."""
+
+    def check(self, camera: Camera) -> Self:
+        """Validate concrete settings against ``camera`` (outside jit); returns ``self``."""
+        return self
+
+    @abc.abstractmethod
+    def __call__(self, scene: Scene, y: Image, sbar, position) -> tuple[Image, Image]:
+        """``(ybar, y0)`` for frame ``y``: s̄ in metres, camera ``position`` in metres."""
+
+    def observe(self, scene: Scene, spacing, sbar, position) -> tuple[Image, Image, Image]:
+        """``(y, ybar, y0)``: the frame at ``spacing`` metres and both references."""
+        bg = render_background(scene.camera, scene.street, position)
+        y, _ = draw_leader(scene.camera, scene.leader, spacing, bg)
+        return (y, *self(scene, y, sbar, position))
+
+
+@struct.dataclass
+class OracleReference(AbstractReference):
+    """The exact reference of Problem 1: ``ybar = I_Cam(sbar, Theta, Omega)`` and the
+    background ``y0``, both rendered at the camera's current position (one background render
+    serves the frame and both references)."""
+
+    def __call__(self, scene: Scene, y, sbar, position):
+        y0 = render_background(scene.camera, scene.street, position)
+        ybar, _ = draw_leader(scene.camera, scene.leader, sbar, y0)
+        return ybar, y0
+
+    def observe(self, scene: Scene, spacing, sbar, position):
+        y0 = render_background(scene.camera, scene.street, position)
+        y, _ = draw_leader(scene.camera, scene.leader, spacing, y0)
+        ybar, _ = draw_leader(scene.camera, scene.leader, sbar, y0)
+        return y, ybar, y0
+
+
+@struct.dataclass
+class LearnedReference(AbstractReference):
+    """The reference of Problem 2: ``ybar = I_Syn(sbar, y)`` synthesized from the current
+    frame by the trained network. The background ``y0`` is ``BackgroundSource.SYNTH``,
+    ``I_Syn(s0, y)`` with a large ``s0`` (metres), or ``BackgroundSource.RENDER``."""
+
+    synth: Synthesizer
+    s0: float | Float[Array, ""] = 40.0
+    background: BackgroundSource = struct.field(pytree_node=False, default=BackgroundSource.SYNTH)
+
+    def __post_init__(self):
+        src = as_enum(BackgroundSource, self.background, "background source")
+        object.__setattr__(self, "background", src)
+
+    def check(self, camera: Camera) -> LearnedReference:
+        check_finite("s0", self.s0, "give the background spacing in metres")
+        self.synth.check(camera)
+        return self
+
+    def _y0(self, y, rendered):
+        return rendered() if self.background is BackgroundSource.RENDER else self.synth(y, self.s0)
+
+    def __call__(self, scene: Scene, y, sbar, position):
+        bg = lambda: render_background(scene.camera, scene.street, position)  # noqa: E731
+        return self.synth(y, sbar), self._y0(y, bg)
+
+    def observe(self, scene: Scene, spacing, sbar, position):
+        bg = render_background(scene.camera, scene.street, position)
+        y, _ = draw_leader(scene.camera, scene.leader, spacing, bg)
+        return y, self.synth(y, sbar), self._y0(y, lambda: bg)
+
+
+class ReferenceKind(enum.StrEnum):
+    """The references by name, as the command line and the workflows' settings give them."""
+
+    ORACLE = "oracle"
+    LEARNED = "learned"
+
+
+def make_reference(kind: ReferenceKind | str, checkpoint=None) -> AbstractReference:
+    """The reference named ``kind``; ``checkpoint``: the learned one's synthesizer directory
+    (default: the shipped one)."""
+    if as_enum(ReferenceKind, kind, "reference") is ReferenceKind.ORACLE:
+        return OracleReference()
+    from jaxpix.pretrained import load_synthesizer
+
+    return LearnedReference(load_synthesizer(checkpoint))
