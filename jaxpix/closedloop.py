@@ -136,36 +136,48 @@ def _interpolate_hit(dynamics, s_min, t_a, x_a, t_b, x_b):
     return t_a + theta * (t_b - t_a), x_a + theta * (x_b - x_a)
 
 
+def _integrate_frame(term, solver, dynamics, s_min, t0, x, u, h, substeps):
+    """``substeps`` constant steps of ``solver`` from ``(t0, x)`` under the held force ``u``.
+    Returns ``(x_end, hit, t_hit)``: a spacing below ``s_min`` at the end of a step is a
+    collision, located by linear interpolation within that step, and the state is held there.
+
+    The steps are the solver's own (``AbstractSolver.step``) in a scan rather than a
+    ``diffeqsolve`` with an event: the same arithmetic, a much smaller program to compile
+    and run for one frame interval."""
+    state = solver.init(term, t0, t0 + h, x, u)
+
+    def step(carry, i):
+        x, state, hit, t_c, x_c = carry
+        ta = t0 + i * h
+        xb, _, _, state, _ = solver.step(term, ta, ta + h, x, u, state, made_jump=False)
+        crossed = ~hit & (dynamics.spacing(xb) < s_min)
+        t_i, x_i = _interpolate_hit(dynamics, s_min, ta, x, ta + h, xb)
+        t_c, x_c = jnp.where(crossed, t_i, t_c), jnp.where(crossed, x_i, x_c)
+        hit = hit | crossed
+        return (jnp.where(hit, x, xb), state, hit, t_c, x_c), None
+
+    init = (x, state, jnp.asarray(False), jnp.asarray(jnp.inf, x.dtype), x)
+    (x, _, hit, t_c, x_c), _ = jax.lax.scan(step, init, jnp.arange(substeps, dtype=x.dtype))
+    return jnp.where(hit, x_c, x), hit, t_c
+
+
 def _simulate_sampled(scene, dynamics, controller, reference, x0, config, solver):
     dt, n = config.dt, config.n_frames
     term = diffrax.ODETerm(lambda t, x, u: dynamics.vector_field(t, x, u))
-    event = _collision_event(dynamics, config.s_min)
     p0 = x0[3]
     obs = functools.partial(_observe, scene, dynamics, reference, p0=p0, config=config)
+    h = dt / config.substeps
 
     @jax.checkpoint
     def frame(carry, k):
         x, alive, t_hit, memory = carry
         u, memory = controller.step(memory, obs(x=x))
         u = jnp.where(alive, u, 0.0)
-        t0 = k * dt
-        sol = diffrax.diffeqsolve(
-            term,
-            solver,
-            t0,
-            t0 + dt,
-            dt / config.substeps,
-            x,
-            args=u,
-            event=event,
-            max_steps=config.substeps + 8,
-            saveat=diffrax.SaveAt(t0=True, t1=True),
+        x_end, hit, t_c = _integrate_frame(
+            term, solver, dynamics, config.s_min, k * dt, x, u, h, config.substeps
         )
-        hit = alive & sol.event_mask
-        t_c, x_c = _interpolate_hit(
-            dynamics, config.s_min, sol.ts[0], sol.ys[0], sol.ts[-1], sol.ys[-1]
-        )
-        x_next = jnp.where(hit, x_c, jnp.where(alive, sol.ys[-1], x))
+        hit = alive & hit
+        x_next = jnp.where(alive, x_end, x)
         t_hit = jnp.where(hit, t_c, t_hit)
         return (x_next, alive & ~hit, t_hit, memory), (x_next, u)
 

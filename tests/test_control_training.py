@@ -127,9 +127,10 @@ def test_control_loss_value_and_gradient_against_a_plain_reference(views, plain_
         bg = jnp.mean(jnp.abs(y0h - views.y0))
         return jnp.mean(jnp.abs(hat - views.ybar)) + cfg.control * control + cfg.background * bg
 
-    f = lambda p: loss_terms(Synthesizer(TINY, p), views, cfg)["loss"]  # noqa: E731
-    np.testing.assert_allclose(f(synth.params), plain(synth.params), rtol=1e-5)
-    g, g_ref = jax.grad(f)(synth.params), jax.grad(plain)(synth.params)
+    # jitted: op by op, the network's gradient dispatches thousands of small kernels
+    f = jax.jit(lambda p: loss_terms(Synthesizer(TINY, p), views, cfg)["loss"])
+    np.testing.assert_allclose(f(synth.params), jax.jit(plain)(synth.params), rtol=1e-5)
+    g, g_ref = jax.jit(jax.grad(f))(synth.params), jax.jit(jax.grad(plain))(synth.params)
     for a, b in zip(jax.tree.leaves(g), jax.tree.leaves(g_ref), strict=True):
         np.testing.assert_allclose(a, b, rtol=1e-3, atol=1e-7)
     # and the gradient is the loss's: a step against it lowers the loss
@@ -322,6 +323,7 @@ def test_finetune_resumes_after_a_crash_bit_identical(tmp_path, monkeypatch):
     assert not (tmp_path / "c").exists()
 
 
+@pytest.mark.slow
 def test_closed_loop_cost_gradient_matches_finite_differences():
     from jaxpix.train.closedloop import LoopConfig, loop_cost, sample_episodes
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import enum
+import functools
 import json
 import time
 from pathlib import Path
@@ -45,6 +46,18 @@ class Schedule(enum.StrEnum):
 
     CONSTANT = "constant"  # the paper's
     COSINE = "cosine"  # decays to 0 at the last step
+
+
+@functools.lru_cache(maxsize=8)
+def _programs(config: str, lr: float, steps: int | None):
+    """The optimizer and the jitted train and evaluation steps for one setting, built once per
+    process: a resumed or repeated run reuses the compilations instead of repeating them.
+    ``steps``: the cosine schedule's length, None for a constant rate."""
+    cfg = get_config(config)
+    opt = optax.adam(lr if steps is None else optax.cosine_decay_schedule(lr, steps))
+    step_fn = make_train_step(cfg, opt)
+    eval_fn = jax.jit(lambda p, s, o, r: l1_loss(cfg, p, s, o, r))
+    return opt, step_fn, eval_fn
 
 
 def _batches(n: int, batch: int, epoch: int, seed: int):
@@ -85,15 +98,11 @@ def train(
     ds, ds_eval = make_dataset(data), make_dataset(held)
     if len(ds) < batch:
         raise JaxpixError(f"batch {batch} is larger than the data set ({len(ds)} tuples)")
-    opt = optax.adam(
-        lr if schedule is Schedule.CONSTANT else optax.cosine_decay_schedule(lr, steps)
-    )
+    opt, step_fn, eval_fn = _programs(config, lr, steps if schedule is Schedule.COSINE else None)
     state = init_state(cfg, opt, jax.random.key(seed))
     start = 0
     if latest_step(out) is not None:
         state, start, _ = restore_checkpoint(out, state, meta)
-    step_fn = make_train_step(cfg, opt)
-    eval_fn = jax.jit(lambda p, s, o, r: l1_loss(cfg, p, s, o, r))
     per_epoch = len(ds) // batch
     log = out / "log.jsonl"
     lines = log.read_text().splitlines() if log.exists() else []
