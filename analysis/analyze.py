@@ -128,8 +128,11 @@ def _setup(cfg: AnalyzeSettings):
         if isinstance(g, jp.PDGain):
             raise JaxpixError("analyze takes static gains (scalar, pixelmap, smooth), not pd")
         gain = g.gain_map(camera)
-    if not 2.0 < cfg.sbar < 40.0:
-        raise JaxpixError(f"sbar must lie inside the measured spacings (2, 40) m, got {cfg.sbar}")
+    last = 2.0 + cfg.s_step * np.floor(38.0 / cfg.s_step + 1e-9)  # the s grid's last spacing
+    if not 2.0 < cfg.sbar < last:
+        raise JaxpixError(
+            f"sbar must lie inside the measured spacings (2, {last:g}) m, got {cfg.sbar}"
+        )
     return synth, info, warn, camera, leader, streets, dyn, gain
 
 
@@ -185,7 +188,7 @@ def _empirical(scene, synth, cfg: AnalyzeSettings, dyn, gain, out: Path, progres
     sim = jp.SimConfig(duration=cfg.duration, fps=cfg.fps)
     summ = sweep(scene, dyn, ctrl, inits, reference=ref, config=sim, progress=progress)
     collided = np.asarray(summ.collided)
-    arrays = {name: np.asarray(getattr(summ, name)) for name in summ.__dataclass_fields__}
+    arrays = {f.name: np.asarray(getattr(summ, f.name)) for f in dataclasses.fields(summ)}
     atomic_write(out / "sweep.npz", lambda t: np.savez(t, x0s=x0s, **arrays))
     alive = ~collided
     sse = np.abs(np.asarray(summ.steady_state_error_m))

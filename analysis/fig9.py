@@ -35,7 +35,7 @@ import numpy as np
 import jaxpix as jp
 from jaxpix.closedloop import check_inputs
 from jaxpix.files import atomic_write, figure, save_figure, write_json
-from jaxpix.stability import nearest_root
+from jaxpix.utils import nearest_root
 
 
 @dataclasses.dataclass(frozen=True)

@@ -39,7 +39,7 @@ from jaxpix.quality import (
     control_metrics,
     epsilon2,
 )
-from jaxpix.stability import nearest_root
+from jaxpix.utils import nearest_root
 
 SBARS = (10.0, 15.0, 20.0, 25.0, 30.0)
 TRAINED_SBARS = (10.0, 20.0, 30.0)

@@ -15,7 +15,13 @@ import numpy as np
 import jaxpix as jp
 from jaxpix.dynamics import parse_profile
 from jaxpix.errors import as_enum
-from jaxpix.files import figure, save_figure, write_json, write_text
+from jaxpix.files import (
+    figure,
+    json_ready,  # noqa: F401 (re-exported: its home was here)
+    save_figure,
+    write_json,
+    write_text,
+)
 from jaxpix.reference import ReferenceKind, make_reference
 from jaxpix.stability import summary_dict
 

@@ -45,6 +45,8 @@ from jaxpix.reference import (
     BackgroundSource,
     LearnedReference,
     OracleReference,
+    ReferenceKind,
+    make_reference,
 )
 from jaxpix.renderer import draw_leader, render, render_background
 from jaxpix.scene import (
@@ -53,9 +55,11 @@ from jaxpix.scene import (
     STREETS,
     TRAIN_COLOURS,
     TRAIN_STREETS,
+    Lanes,
     Leader,
     Scene,
     Street,
+    StreetStyle,
     get_leader,
     get_street,
     make_street,
@@ -86,6 +90,8 @@ __all__ = [
     "Scene",
     "Street",
     "Leader",
+    "StreetStyle",
+    "Lanes",
     "STREETS",
     "TRAIN_STREETS",
     "HELDOUT_STREETS",
@@ -113,6 +119,8 @@ __all__ = [
     "OracleReference",
     "LearnedReference",
     "BackgroundSource",
+    "ReferenceKind",
+    "make_reference",
     "AbstractController",
     "Observation",
     "PixelController",

@@ -213,7 +213,9 @@ def _add_loop(p: argparse.ArgumentParser, *, sbar, duration, fps, controller) ->
     )
     p.add_argument("--feedforward", action="store_true", help="feed the steady force forward")
     p.add_argument("--street", default="downtown", help="preset name or integer seed")
-    p.add_argument("--leader", default="red", choices=_colours(), help="leader colour")
+    p.add_argument(
+        "--leader", default="red", type=str.lower, choices=_colours(), help="leader colour"
+    )
     p.add_argument("-o", "--output", default="out", help="output directory")
     p.add_argument("--width", type=int, default=64, help="camera pixels (64)")
     p.add_argument("--height", type=int, default=64, help="camera pixels (64)")
@@ -431,7 +433,8 @@ def _cmd_streets(args) -> int:
 def _add_render(sub) -> None:
     p = sub.add_parser("render", help="render one camera frame to PNG")
     p.add_argument("--street", default="downtown", help="preset name or integer seed")
-    p.add_argument("--leader", default="red", choices=_colours(), help="leader colour")
+    p.add_argument("--leader", default="red", type=str.lower, choices=[*_colours(), "none"],
+                   help="leader colour, or none for the background only")  # fmt: skip
     p.add_argument("--spacing", type=_spacing, default=10.0, help="metres to the leader, or 'none'")
     p.add_argument("--position", type=float, default=0.0, help="metres travelled along the street")
     p.add_argument("--scale", type=int, default=1, help="enlarge the PNG by this factor")
@@ -499,7 +502,9 @@ def _add_synth(sub) -> None:
     p = sub.add_parser("synth", help="synthesize the reference view from one camera frame")
     p.add_argument("--checkpoint", help="synthesizer directory (default: the shipped one)")
     p.add_argument("--street", default="downtown", help="preset name or integer seed")
-    p.add_argument("--leader", default="red", choices=_colours(), help="leader colour")
+    p.add_argument(
+        "--leader", default="red", type=str.lower, choices=_colours(), help="leader colour"
+    )
     p.add_argument("--spacing", type=float, default=25.0, help="camera frame's spacing, m (25)")
     p.add_argument("--sbar", type=float, default=10.0, help="desired spacing, m (10)")
     p.add_argument("--position", type=float, default=0.0, help="metres travelled along the street")
@@ -515,7 +520,9 @@ def _add_analyze(sub) -> None:
     p = sub.add_parser("analyze", help="assumptions, Lemma 1 and Theorem 2: report.md/json")
     p.add_argument("--sbar", type=float, default=10.0, help="desired spacing, m (10)")
     p.add_argument("--street", default="harbour", help="street of the sweep and Theorem 2")
-    p.add_argument("--leader", default="red", choices=_colours(), help="leader colour")
+    p.add_argument(
+        "--leader", default="red", type=str.lower, choices=_colours(), help="leader colour"
+    )
     p.add_argument("--controller", choices=_values(ErrorKind), default="generalized")
     p.add_argument(
         "--gain", type=float, default=PAPER_GAIN, help=f"K ({PAPER_GAIN:g}, the paper's)"

@@ -4,14 +4,18 @@ One jittable function, ``simulate``, integrates the loop with diffrax in one of 
 measurement modes:
 
 * ``"sampled"``: the camera takes a frame every ``1/fps`` seconds and the force is held between
-  frames (zero-order hold), as a real system runs; each inter-frame interval is one diffrax
-  solve (Tsit5), inside a ``lax.scan`` whose step is rematerialized on the backward pass, so
-  reverse-mode memory grows with the number of frames by a few floats only;
+  frames (zero-order hold), as a real system runs; each inter-frame interval is
+  ``config.substeps`` constant steps of the diffrax solver (Tsit5 by default; any
+  ``diffrax.AbstractSolver`` via ``solver=``), taken with the solver's own ``step`` inside a
+  ``lax.scan`` whose frame is rematerialized on the backward pass, so reverse-mode memory
+  grows with the number of frames by a few floats only;
 * ``"continuous"``: the camera is evaluated inside the vector field, as in the paper's
   continuous-time analysis: one diffrax solve over the horizon.
 
-A spacing below ``s_min`` is a collision: a diffrax event ends the integration there, and the
-trajectory reports the flag and the time; states after it stay at the collision state.
+A spacing below ``s_min`` is a collision: in the sampled mode it is found at the end of an ODE
+step and located by linear interpolation within that step; in the continuous mode a diffrax
+event ends the solve. The trajectory reports the flag and the time; states after it stay at
+the collision state.
 ``jax.vmap`` over initial states, streets and leaders gives a batch; ``jax.grad`` through it
 is exact reverse mode.
 """
@@ -313,3 +317,12 @@ def check_inputs(scene, dynamics, controller, init, config, reference=None, solv
             f"{config.fps:g} fps (it would creep or oscillate when stopped); use "
             f"SimConfig(substeps={need}) or a larger profile v_stop"
         )
+
+
+_MOVED = {"MODES": "use jaxpix.closedloop.Mode", "BACKGROUNDS": "use CameraMotion"}
+
+
+def __getattr__(name: str):  # names that moved, with where they went
+    if name in _MOVED:
+        raise AttributeError(f"{__name__}.{name} is gone: {_MOVED[name]}")
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -50,7 +50,7 @@ class ErrorKind(enum.StrEnum):
 
 def error_image(kind: ErrorKind, ybar, y, y0):
     """The error image e (same shape as the images; any leading batch axes)."""
-    if kind is ErrorKind.PLAIN:
+    if as_enum(ErrorKind, kind, "error image") is ErrorKind.PLAIN:
         return ybar - y
     return jnp.abs(y - y0) - jnp.abs(ybar - y0)
 
@@ -196,3 +196,15 @@ class LinearFeedback(AbstractController):
 
     def step(self, state, obs: Observation):
         return -jnp.dot(self.gain, obs.x[:3]), state
+
+
+_MOVED = {
+    "CONTROLLERS": "use jaxpix.control.ErrorKind",
+    "BACKGROUND_SOURCES": "use jaxpix.reference.BackgroundSource",
+}
+
+
+def __getattr__(name: str):  # names that moved, with where they went
+    if name in _MOVED:
+        raise AttributeError(f"{__name__}.{name} is gone: {_MOVED[name]}")
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

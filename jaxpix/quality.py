@@ -37,13 +37,13 @@ import numpy as np
 from jaxpix.camera import Camera
 from jaxpix.control import PAPER_GAIN, ErrorKind, error_image, force_error
 from jaxpix.dynamics import CarFollowing
-from jaxpix.errors import JaxpixError
+from jaxpix.errors import JaxpixError, as_enum
 from jaxpix.renderer import draw_leader, render_background
 from jaxpix.scene import get_leader, get_street
-from jaxpix.stability import nearest_root
 from jaxpix.synthesizer import Synthesizer
+from jaxpix.utils import nearest_root
 
-KINDS = ("plain", "generalized")
+KINDS = tuple(k.value for k in ErrorKind)  # the curves' keys
 
 
 @dataclasses.dataclass(frozen=True)
@@ -153,8 +153,7 @@ def wrong_sign(s, u, sbar: float, margin: float = 1.0) -> np.ndarray:
 def epsilon2(curves: ControlCurves, kind: str, x2_range=None) -> float:
     """ε2 = max |û - u*| (N) over every case and s̄, and over x2 = s̄ - s in ``x2_range``
     (m; None: the whole grid)."""
-    if kind not in KINDS:
-        raise JaxpixError(f"unknown error kind {kind!r}; use one of {', '.join(KINDS)}")
+    kind = as_enum(ErrorKind, kind, "error kind").value
     du = np.abs(curves.hat[kind] - curves.star[kind])
     if x2_range is not None:
         x2 = curves.sbars[:, None] - curves.s[None, :]

@@ -407,3 +407,12 @@ def render(camera: Camera, street: Street, leader: Leader | None, spacing, posit
       leader and camera leaves; differentiable with respect to all of them.
     """
     return render_layers(camera, street, leader, spacing, position)[0]
+
+
+_MOVED = {"composite": "removed (it had no users)"}
+
+
+def __getattr__(name: str):  # names that moved, with where they went
+    if name in _MOVED:
+        raise AttributeError(f"{__name__}.{name} is gone: {_MOVED[name]}")
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

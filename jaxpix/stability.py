@@ -8,6 +8,7 @@ chunks with a progress bar.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 
@@ -69,7 +70,7 @@ def summarize(traj: Trajectory, sbar, *, tail: float = 0.25, band: float = 0.5) 
 def summary_dict(summary: Summary) -> dict:
     """JSON-ready: floats, with ``None`` for infinities (no settling, no collision)."""
     out = {}
-    for name in summary.__dataclass_fields__:
+    for name in (f.name for f in dataclasses.fields(summary)):
         v = np.asarray(getattr(summary, name))
         out[name] = v.tolist() if v.dtype == bool else np.where(np.isfinite(v), v, None).tolist()
     return out

@@ -249,3 +249,21 @@ class Synthesizer:
                 f"{camera.width}x{camera.height}; use a {s}x{s} camera or another checkpoint"
             )
         return self
+
+
+_MOVED = {
+    n: f"see jaxpix.layers.{n}"
+    for n in (
+        "conv2d",
+        "conv_transpose_subpixel",
+        "conv_transpose_phases",
+        "SMALL_CONV",
+        "PHASES_FROM",
+    )
+}
+
+
+def __getattr__(name: str):  # names that moved, with where they went
+    if name in _MOVED:
+        raise AttributeError(f"{__name__}.{name} is gone: {_MOVED[name]}")
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

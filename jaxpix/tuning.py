@@ -30,10 +30,10 @@ from tqdm.auto import tqdm
 
 from jaxpix.camera import Camera
 from jaxpix.closedloop import SimConfig, check_inputs, simulate
-from jaxpix.control import PAPER_GAIN, Scene
+from jaxpix.control import PAPER_GAIN, ErrorKind
 from jaxpix.dynamics import CarFollowing, InitialState
-from jaxpix.errors import JaxpixError, concrete
-from jaxpix.scene import get_leader, get_street, stack
+from jaxpix.errors import JaxpixError, as_enum, concrete
+from jaxpix.scene import Scene, get_leader, get_street, stack
 from jaxpix.stability import summarize
 
 TERMS = ("tracking", "speed", "effort", "collision")
@@ -48,7 +48,10 @@ class CostConfig:
     rho: float = 1.0
     collision_weight: float = 100.0
     s_safe: float = 3.0
-    kind: str = "generalized"
+    kind: ErrorKind = ErrorKind.GENERALIZED
+
+    def __post_init__(self):
+        object.__setattr__(self, "kind", as_enum(ErrorKind, self.kind, "error image"))
 
 
 @struct.dataclass
@@ -220,6 +223,7 @@ def tune(
     progress: bool = True,
     state_dir=None,
     state_meta: dict | None = None,
+    **moved,
 ) -> TuneResult:
     """Adam on ``gain``; returns the gain with the best validation cost. ``on_improve(gain,
     step)`` is called with every new best (to save it).
@@ -228,6 +232,12 @@ def tune(
     counter, learning curve) is checkpointed with orbax at every validation, and a run started
     again on the same directory resumes from there; ``state_meta`` (JSON) describes the run and
     must match on resume."""
+    if moved:
+        unknown = sorted(set(moved) - {f.name for f in dataclasses.fields(TuneOptions)})
+        if unknown:
+            raise TypeError(f"tune() got an unexpected keyword argument {unknown[0]!r}")
+        names = ", ".join(f"{k}=" for k in moved)
+        raise JaxpixError(f"tune({names}...) moved into options=TuneOptions({names}...)")
     cost, dyn, opts = cost or CostConfig(), dyn or CarFollowing(), options or TuneOptions()
     for ep in (train, val):
         check_episodes(ep, dyn)

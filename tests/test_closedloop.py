@@ -112,6 +112,39 @@ def test_collision_ends_the_run(mode):
     assert abs(s[after][0] - cfg.s_min) < 0.05 and np.all(s[after] == s[after][0])
 
 
+def test_collision_time_against_scipy_and_its_gradient():
+    """The crossing is located within the ODE step: with 8 steps per frame the collision time
+    is within 2 ms of scipy's event on the same vector field, closer than with 1."""
+    dyn, x0 = CarFollowing(sbar=10.0), jp.InitialState(6.0, 0.0, 15.0)
+
+    def rhs(t, x):
+        with jax.enable_x64(True):
+            return np.asarray(dyn.vector_field(t, jnp.asarray(x, jnp.float64), 0.0))
+
+    def hit(t, x):
+        return dyn.sbar - x[1] - 1.0
+
+    hit.terminal = True
+    x_start = np.asarray(dyn.error_state(x0), np.float64)
+    ref = scipy.integrate.solve_ivp(rhs, (0.0, 3.0), x_start, events=hit, rtol=1e-10, atol=1e-10)
+    t_ref = float(ref.t_events[0][0])
+    errs = []
+    for n in (1, 8):
+        traj = sim(SCENE, dyn, PixelController(0.0), x0, config=SimConfig(3.0, 10.0, substeps=n))
+        errs.append(abs(float(traj.t_collision) - t_ref))
+    assert errs[1] < 2e-3 and errs[1] <= errs[0] + 1e-6, errs
+    # the collision time is differentiable: starting farther back, the car hits later
+    cfg = SimConfig(3.0, 10.0)
+
+    def t_of(s0):
+        init = jp.InitialState(s0, 0.0, 15.0)
+        return simulate(SCENE, dyn, PixelController(0.0), init, config=cfg).t_collision
+
+    g = float(jax.jit(jax.grad(t_of))(6.0))
+    fd = (float(t_of(6.05)) - float(t_of(5.95))) / 0.1
+    assert np.isfinite(g) and g > 0 and g == pytest.approx(fd, rel=0.05)
+
+
 def test_vmap_over_initial_states_equals_loop():
     dyn = CarFollowing(sbar=12.0)
     x0s = jp.InitialState(jnp.array([9.0, 12.0, 16.0]), 10.0, 11.0).broadcast()
@@ -252,7 +285,7 @@ def test_equilibrium_spacing():
     assert pure is not None and 14.3 < pure < 20.0
     # independently: at that spacing, with both cars at cruise, the pixel force is the drag
     x = dyn.error_state(jp.InitialState(pure, dyn.vbar, dyn.vbar))
-    u = float(ctrl(jp.observe(SCENE, dyn, OracleReference(), x, 0.0, 1.0)))
+    u = float(jax.jit(lambda x: ctrl(jp.observe(SCENE, dyn, OracleReference(), x, 0.0, 1.0)))(x))
     drag = dyn.alpha2 * dyn.vbar
     assert abs(-u - drag) < 0.05 * drag, (u, drag)
 
@@ -350,9 +383,12 @@ def test_a_new_controller_is_one_class():
     np.testing.assert_allclose(simulate(SCENE, dyn, _LowPass(a=0.0), INIT, config=cfg).x, plain.x)
     low = simulate(SCENE, dyn, _LowPass(a=0.5), INIT, config=cfg)
     assert float(low.u[0]) == pytest.approx(0.5 * float(plain.u[0]), rel=1e-6)
+
     # u_k = 0.5 u_{k-1} + 0.5 u_raw(x_k), checked against the raw force at the run's own states
-    raw = jax.vmap(lambda x: _LowPass().inner(jp.observe(SCENE, dyn, OracleReference(), x,
-                                                         x[3], cfg.dt)))(low.x)  # fmt: skip
+    def raw_force(x):
+        return _LowPass().inner(jp.observe(SCENE, dyn, OracleReference(), x, x[3], cfg.dt))
+
+    raw = jax.jit(jax.vmap(raw_force))(low.x)
     np.testing.assert_allclose(low.u[1:], 0.5 * low.u[:-1] + 0.5 * raw[1:], rtol=1e-5, atol=1e-3)
     with pytest.raises(jp.JaxpixError, match="carries memory between frames"):
         simulate(SCENE, dyn, _LowPass(), INIT, config=SimConfig(2.0, 10.0, mode="continuous"))

@@ -10,8 +10,8 @@ import jaxpix as jp
 from jaxpix import cli
 from jaxpix.checkpoints import save_checkpoint
 from jaxpix.dataset import DataConfig
-from jaxpix.stability import nearest_root
 from jaxpix.synthesizer import FlowNet
+from jaxpix.utils import nearest_root
 
 TINY = jp.SynthConfig(size=16, width_mult=0.25, name="tiny")
 CAM = jp.Camera(width=16, height=16)

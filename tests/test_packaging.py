@@ -71,3 +71,30 @@ def test_a_retrained_checkpoint_is_not_served_from_the_cache(tmp_path):
     leaves_b, leaves_2 = jax.tree.leaves(b.params), jax.tree.leaves(second)
     for p, q in zip(leaves_b, leaves_2, strict=True):
         np.testing.assert_array_equal(np.asarray(p), np.asarray(q))
+
+
+def test_moved_module_names_say_where_they_went():
+    from jaxpix import closedloop, control, renderer, synthesizer
+
+    for module, name, where in ((synthesizer, "conv2d", "jaxpix.layers.conv2d"),
+                                (control, "CONTROLLERS", "ErrorKind"),
+                                (closedloop, "MODES", "Mode"),
+                                (renderer, "composite", "removed")):  # fmt: skip
+        with pytest.raises(AttributeError, match=where):
+            getattr(module, name)
+
+
+def test_an_option_given_as_text_is_checked_not_guessed():
+    y, ybar, y0 = (jnp.full((2, 2, 3), v) for v in (0.2, 0.5, 0.1))
+    np.testing.assert_allclose(jp.error_image("plain", ybar, y, y0), ybar - y)
+    np.testing.assert_allclose(
+        jp.error_image("generalized", ybar, y, y0), jnp.abs(y - y0) - jnp.abs(ybar - y0)
+    )
+    for make, text in ((lambda: jp.error_image("plane", ybar, y, y0), "error image"),
+                       (lambda: jp.PixelController(kind="plane"), "controller"),
+                       (lambda: jp.SimConfig(mode="sample"), "mode"),
+                       (lambda: jp.LearnedReference(None, background="rendered"), "background"),
+                       (lambda: jp.initial_gain("scaler", jp.Camera()), "gain parametrization"),
+                       (lambda: jp.make_reference("exact"), "reference")):  # fmt: skip
+        with pytest.raises(jp.JaxpixError, match=f"unknown {text}"):
+            make()

@@ -114,3 +114,19 @@ def test_assumption_checks_on_known_curves():
     assert r2 < 0.9
     with pytest.raises(jp.JaxpixError, match="no spacing"):
         check_assumptions(_curves(np.abs), Thresholds(delta=100.0))
+
+
+def test_a_solve_that_fails_says_so():
+    # a tiny drag against a large c: the scaled equations are badly conditioned and the
+    # solver runs out of steps; the result is flagged (or refused), the closed form solves it
+    bad = (1.0, 1500.0, 0.3, 1200.0, 2.0)
+    res = solve_sof(*bad, throw=False, max_steps=100)
+    assert not res.converged and res.steps == 100
+    assert res.to_dict()["converged"] is False
+    with pytest.raises(jp.JaxpixError, match="did not converge"):
+        solve_sof(*bad, max_steps=100)
+    cf = closed_form(*bad)
+    assert cf.converged and cf.riccati_residual < 1e-6 * np.abs(cf.P).max()
+    assert cf.gain == pytest.approx(2.0, rel=1e-6)
+    good = solve_sof(*EQUAL, 0.9)
+    assert good.converged and 0 < good.steps < 100

@@ -130,6 +130,8 @@ def test_tune_lowers_the_validation_cost_and_keeps_the_best(tmp_path):
     ev = evaluate(res.gain, CAM, val, reference=jp.OracleReference(), sim=SIM, dyn=DYN)
     with pytest.raises(jp.JaxpixError, match="learning rate"):
         TuneOptions(lr=-1.0)
+    with pytest.raises(jp.JaxpixError, match=r"moved into options=TuneOptions\(steps="):
+        tune(start, CAM, train, val, reference=jp.OracleReference(), sim=SIM, steps=3)
     assert ev["cost"] == pytest.approx(res.best_val, rel=1e-4) and ev["runs"] == 2
 
 

@@ -197,7 +197,7 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--export", help="also write the params-only checkpoint here")
     args = ap.parse_args(argv)
-    return stage_cli("train.closedloop", argv, args, lambda: finetune_loop(
+    return stage_cli("jaxpix.train.closedloop", argv, args, lambda: finetune_loop(
         args.output, init=args.init, steps=args.steps, lr=args.lr, seed=args.seed,
         loop=LoopConfig(episodes=args.episodes, duration=args.duration),
     ))  # fmt: skip

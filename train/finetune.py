@@ -262,7 +262,7 @@ def main(argv=None) -> int:
             checkpoint_every=args.checkpoint_every, eval_every=args.checkpoint_every,
         )  # fmt: skip
 
-    return stage_cli("train.finetune", argv, args, run)
+    return stage_cli("jaxpix.train.finetune", argv, args, run)
 
 
 if __name__ == "__main__":
