@@ -239,7 +239,7 @@ class StreetStyle:
     (hue, hue spread, saturation, value, value spread); heights: building height range;
     win: (period, width, floor height, window height); lanes: the layout; poles, trees:
     opacity (0 or 1: present or not); facade_x: (left, right) distance of the facades from
-    the camera's lane centre; block: building block length."""
+    the camera's lane centre; block: building block length; pole_colour: the lamp posts'."""
 
     sky: tuple[tuple[float, float, float], tuple[float, float, float]]
     road: float
@@ -254,6 +254,7 @@ class StreetStyle:
     trees: float
     facade_x: tuple[float, float]
     block: float
+    pole_colour: tuple[float, float, float] = (0.22, 0.23, 0.25)
 
 
 # Each style draws a street's parameters from its own ranges; the seed picks within them.
@@ -378,6 +379,7 @@ _STYLES: dict[str, StreetStyle] = {
         trees=0.0,
         facade_x=(9.5, 9.5),
         block=28.0,
+        pole_colour=(0.10, 0.10, 0.12),
     ),
 }
 
@@ -422,6 +424,14 @@ def _lanes(kind: Lanes, white, yellow):
     return (*geometry, tuple(white if c == "w" else yellow for c in colours))
 
 
+def _block_colours(rng, facade) -> np.ndarray:
+    """(2, N_BLOCKS, 3): each side's building colours around the style's hue and value."""
+    hue, hue_spread, sat, val, val_spread = facade
+    return np.array([[_rgb(hue + rng.uniform(-hue_spread, hue_spread), sat * rng.uniform(0.7, 1.2),
+                           val + rng.uniform(-val_spread, val_spread))
+                      for _ in range(N_BLOCKS)] for _ in range(2)])  # fmt: skip
+
+
 def make_street(seed: int, style: str | None = None) -> Street:
     """A street drawn from ``seed`` (numpy's generator, so it is the same on every machine).
     ``style`` picks one of the presets' ranges; by default the seed picks the style too."""
@@ -431,20 +441,7 @@ def make_street(seed: int, style: str | None = None) -> Street:
     if style not in _STYLES:
         raise JaxpixError(f"unknown street style {style!r}; use one of {', '.join(_STYLES)}")
     st = _STYLES[style]
-    hue, hue_spread, sat, val, val_spread = st.facade
-    colours = np.array(
-        [
-            [
-                _rgb(
-                    hue + rng.uniform(-hue_spread, hue_spread),
-                    sat * rng.uniform(0.7, 1.2),
-                    val + rng.uniform(-val_spread, val_spread),
-                )
-                for _ in range(N_BLOCKS)
-            ]
-            for _ in range(2)
-        ]
-    )
+    colours = _block_colours(rng, st.facade)
     lo, hi = st.heights
     heights = rng.uniform(lo, hi, size=(2, N_BLOCKS))
     sky_top, sky_horizon = (np.array(c) for c in st.sky)
@@ -490,7 +487,7 @@ def make_street(seed: int, style: str | None = None) -> Street:
         pole_x=f32((rl - 0.6, rr + 0.6)),
         pole_height=f32(rng.uniform(6.0, 8.0)),
         pole_radius=f32(0.09),
-        pole_colour=f32((0.22, 0.23, 0.25) if style != "dusk" else (0.10, 0.10, 0.12)),
+        pole_colour=f32(st.pole_colour),
         pole_opacity=f32(st.poles),
         tree_period=f32(rng.uniform(10.0, 15.0)),
         tree_offset=f32(rng.uniform(0.0, 10.0, size=2)),
