@@ -112,7 +112,7 @@ def test_collision_ends_the_run(mode):
     assert abs(s[after][0] - cfg.s_min) < 0.05 and np.all(s[after] == s[after][0])
 
 
-def test_collision_time_against_scipy_and_its_gradient():
+def test_collision_time_against_scipy():
     """The crossing is located within the ODE step: with 8 steps per frame the collision time
     is within 2 ms of scipy's event on the same vector field, closer than with 1."""
     dyn, x0 = CarFollowing(sbar=10.0), jp.InitialState(6.0, 0.0, 15.0)
@@ -133,8 +133,13 @@ def test_collision_time_against_scipy_and_its_gradient():
         traj = sim(SCENE, dyn, PixelController(0.0), x0, config=SimConfig(3.0, 10.0, substeps=n))
         errs.append(abs(float(traj.t_collision) - t_ref))
     assert errs[1] < 2e-3 and errs[1] <= errs[0] + 1e-6, errs
-    # the collision time is differentiable: starting farther back, the car hits later
-    cfg = SimConfig(3.0, 10.0)
+
+
+@pytest.mark.slow
+def test_collision_time_is_differentiable():
+    """Starting farther back, the car hits later: d t_collision / d s0 against central
+    differences."""
+    dyn, cfg = CarFollowing(sbar=10.0), SimConfig(3.0, 10.0)
 
     def t_of(s0):
         init = jp.InitialState(s0, 0.0, 15.0)
@@ -260,6 +265,7 @@ print("sharded ok", sharded.ultimate_bound_m.shape)
 """
 
 
+@pytest.mark.slow
 def test_sweep_sharded_over_four_devices_equals_single_device():
     env = dict(
         os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=4", JAX_PLATFORMS="cpu"

@@ -228,6 +228,7 @@ def test_analyze_report_has_every_number_and_no_nan(tmp_path, exported):
         assert (tmp_path / "a" / fig).stat().st_size > 1000
 
 
+@pytest.mark.slow
 def test_analyze_every_run_collides(tmp_path, exported):
     from jaxpix.analysis.analyze import AnalyzeSettings, analyze
 
