@@ -69,6 +69,7 @@ def test_train_step_lowers_the_l1_loss():
     assert float(l1_loss(cfg, state.params, sbar, obs, ref)) < 0.9 * first
 
 
+@pytest.mark.slow
 def test_training_resumes_from_its_checkpoint(tmp_path):
     from jaxpix.train.loop import train
 

@@ -135,6 +135,7 @@ def test_tune_lowers_the_validation_cost_and_keeps_the_best(tmp_path):
     assert ev["cost"] == pytest.approx(res.best_val, rel=1e-4) and ev["runs"] == 2
 
 
+@pytest.mark.slow
 def test_cli_tune_and_gain_file(tmp_path, capsys):
     out = tmp_path / "t"
     argv = ["tune", "--param", "smooth", "--steps", "2", "--reference", "oracle", "--size",
