@@ -25,6 +25,33 @@ class _Parser(argparse.ArgumentParser):
         raise _UsageError(f"{self.prog}: error: {message}")
 
 
+def _pos_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a whole number >= 1, got {text!r}") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"must be a whole number >= 1, got {text!r}")
+    return v
+
+
+def _finite(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a number, got {text!r}") from None
+    if not math.isfinite(v):
+        raise argparse.ArgumentTypeError(f"must be a finite number, got {text!r}")
+    return v
+
+
+def _pos_float(text: str) -> float:
+    v = _finite(text)
+    if v <= 0:
+        raise argparse.ArgumentTypeError(f"must be a positive number, got {text!r}")
+    return v
+
+
 def _spacing(text: str) -> float | None:
     if text.strip().lower() == "none":
         return None
@@ -60,11 +87,11 @@ def _names(text: str) -> list[str]:
 
 def _add_camera(p: argparse.ArgumentParser, width: int, height: int) -> None:
     g = p.add_argument_group("camera")
-    g.add_argument("--width", type=int, default=width, help=f"pixels (default {width})")
-    g.add_argument("--height", type=int, default=height, help=f"pixels (default {height})")
-    g.add_argument("--fov", type=float, default=90.0, help="horizontal field of view, degrees")
-    g.add_argument("--camera-height", type=float, default=2.4, help="metres above the road")
-    g.add_argument("--pitch", type=float, default=0.0, help="degrees, positive looks down")
+    g.add_argument("--width", type=_pos_int, default=width, help=f"pixels (default {width})")
+    g.add_argument("--height", type=_pos_int, default=height, help=f"pixels (default {height})")
+    g.add_argument("--fov", type=_finite, default=90.0, help="horizontal field of view, degrees")
+    g.add_argument("--camera-height", type=_pos_float, default=2.4, help="metres above the road")
+    g.add_argument("--pitch", type=_finite, default=0.0, help="degrees, positive looks down")
 
 
 def _camera(args):
@@ -168,6 +195,13 @@ def _cmd_simulate(args) -> int:
 def _cmd_sweep(args) -> int:
     from jaxpix.analysis.runs import sweep_run
 
+    for flag, (a, b), n in (("--x2-range", args.x2_range, args.grid[0]),
+                            ("--x3-range", args.x3_range, args.grid[1])):  # fmt: skip
+        if not a < b and n > 1:
+            raise JaxpixError(f"{flag} must run from low to high, got {a:g} {b:g}; or grid 1 there")
+    if min(args.grid) < 1:
+        raise JaxpixError(f"--grid needs at least 1x1 initial conditions, got {args.grid}")
+
     agg = sweep_run(
         args.output,
         _loop_settings(args),
@@ -195,9 +229,11 @@ def _add_loop(p: argparse.ArgumentParser, *, sbar, duration, fps, controller) ->
     from jaxpix.control import PAPER_GAIN, ErrorKind
     from jaxpix.reference import ReferenceKind
 
-    p.add_argument("--sbar", type=float, default=sbar, help=f"desired spacing, m ({sbar:g})")
-    p.add_argument("--duration", type=float, default=duration, help=f"seconds ({duration:g})")
-    p.add_argument("--fps", type=float, default=fps, help=f"camera frames per second ({fps:g})")
+    p.add_argument("--sbar", type=_pos_float, default=sbar, help=f"desired spacing, m ({sbar:g})")
+    p.add_argument("--duration", type=_pos_float, default=duration, help=f"seconds ({duration:g})")
+    p.add_argument(
+        "--fps", type=_pos_float, default=fps, help=f"camera frames per second ({fps:g})"
+    )
     p.add_argument("--mode", default="sampled", choices=_values(Mode), help="(sampled)")
     p.add_argument(
         "--background", default="moving", choices=_values(CameraMotion), help="camera (moving)"
@@ -207,7 +243,7 @@ def _add_loop(p: argparse.ArgumentParser, *, sbar, duration, fps, controller) ->
     )
     p.add_argument(
         "--gain",
-        type=float,
+        type=_finite,
         default=PAPER_GAIN,
         help=f"K, throttle per unit mean pixel error (paper: {PAPER_GAIN:g})",
     )
@@ -217,8 +253,8 @@ def _add_loop(p: argparse.ArgumentParser, *, sbar, duration, fps, controller) ->
         "--leader", default="red", type=str.lower, choices=_colours(), help="leader colour"
     )
     p.add_argument("-o", "--output", default="out", help="output directory")
-    p.add_argument("--width", type=int, default=64, help="camera pixels (64)")
-    p.add_argument("--height", type=int, default=64, help="camera pixels (64)")
+    p.add_argument("--width", type=_pos_int, default=64, help="camera pixels (64)")
+    p.add_argument("--height", type=_pos_int, default=64, help="camera pixels (64)")
     p.add_argument("--gain-file", help="a tuned gain directory (jaxpix tune -o DIR: DIR/gain)")
     p.add_argument("--reference", default="oracle", choices=_values(ReferenceKind))
     p.add_argument("--checkpoint", help="synthesizer for --reference learned (default: shipped)")
@@ -436,8 +472,10 @@ def _add_render(sub) -> None:
     p.add_argument("--leader", default="red", type=str.lower, choices=[*_colours(), "none"],
                    help="leader colour, or none for the background only")  # fmt: skip
     p.add_argument("--spacing", type=_spacing, default=10.0, help="metres to the leader, or 'none'")
-    p.add_argument("--position", type=float, default=0.0, help="metres travelled along the street")
-    p.add_argument("--scale", type=int, default=1, help="enlarge the PNG by this factor")
+    p.add_argument(
+        "--position", type=_finite, default=0.0, help="metres travelled along the street"
+    )
+    p.add_argument("--scale", type=_pos_int, default=1, help="enlarge the PNG by this factor")
     p.add_argument("-o", "--output", default="view.png", help="PNG path (default view.png)")
     p.add_argument("--json", help="also write the camera, leader and spacing as JSON here")
     _add_camera(p, 128, 128)
@@ -450,7 +488,7 @@ def _add_gallery(sub) -> None:
     p.add_argument("--streets", type=_names, help="comma-separated (default: all presets)")
     p.add_argument("--colours", type=_names, help="comma-separated (default: all named)")
     p.add_argument("--spacings", type=_floats, default=[5.0, 10.0, 20.0, 30.0, 40.0], help="metres")
-    p.add_argument("--position", type=float, default=0.0, help="metres travelled")
+    p.add_argument("--position", type=_finite, default=0.0, help="metres travelled")
     _add_camera(p, 96, 72)
     p.set_defaults(run=_cmd_gallery)
 
@@ -458,9 +496,9 @@ def _add_gallery(sub) -> None:
 def _add_simulate(sub) -> None:
     p = sub.add_parser("simulate", help="one closed-loop run: CSV, plot, summary.json")
     _add_loop(p, sbar=20.0, duration=60.0, fps=40.0, controller="plain")
-    p.add_argument("--s0", type=float, default=10.0, help="initial spacing, m (10)")
-    p.add_argument("--v1", type=float, default=0.0, help="initial leader speed, m/s (0)")
-    p.add_argument("--v2", type=float, default=0.0, help="initial follower speed, m/s (0)")
+    p.add_argument("--s0", type=_finite, default=10.0, help="initial spacing, m (10)")
+    p.add_argument("--v1", type=_finite, default=0.0, help="initial leader speed, m/s (0)")
+    p.add_argument("--v2", type=_finite, default=0.0, help="initial follower speed, m/s (0)")
     p.set_defaults(run=_cmd_simulate)
 
 
@@ -468,10 +506,10 @@ def _add_sweep(sub) -> None:
     p = sub.add_parser("sweep", help="grid of initial conditions: sweep.json, heatmap")
     _add_loop(p, sbar=20.0, duration=20.0, fps=20.0, controller="generalized")
     p.add_argument("--grid", type=_grid, default=(21, 21), help="N2xN3 (21x21)")
-    p.add_argument("--x2-range", type=float, nargs=2, default=[-8.0, 8.0], metavar=("A", "B"))
-    p.add_argument("--x3-range", type=float, nargs=2, default=[-4.0, 4.0], metavar=("C", "D"))
-    p.add_argument("--x1", type=float, default=0.0, help="initial leader speed error, m/s")
-    p.add_argument("--chunk", type=int, default=64, help="runs per device per call")
+    p.add_argument("--x2-range", type=_finite, nargs=2, default=[-8.0, 8.0], metavar=("A", "B"))
+    p.add_argument("--x3-range", type=_finite, nargs=2, default=[-4.0, 4.0], metavar=("C", "D"))
+    p.add_argument("--x1", type=_finite, default=0.0, help="initial leader speed error, m/s")
+    p.add_argument("--chunk", type=_pos_int, default=64, help="runs per device per call")
     p.set_defaults(run=_cmd_sweep)
 
 
@@ -481,11 +519,11 @@ def _add_train(sub) -> None:
     p = sub.add_parser("train", help="train the view synthesizer (resumes from -o DIR)")
     p.add_argument("--config", default="default", choices=list(CONFIGS), help="network (default)")
     p.add_argument("-o", "--output", default="checkpoints/synth", help="checkpoint directory")
-    p.add_argument("--steps", type=int, default=2000, help="total updates (2000)")
-    p.add_argument("--batch", type=int, default=64, help="batch size (64, the paper's)")
-    p.add_argument("--lr", type=float, default=1e-3, help="Adam learning rate (1e-3)")
-    p.add_argument("--eval-every", type=int, default=200, help="held-out evaluation period")
-    p.add_argument("--checkpoint-every", type=int, default=200, help="checkpoint period")
+    p.add_argument("--steps", type=_pos_int, default=2000, help="total updates (2000)")
+    p.add_argument("--batch", type=_pos_int, default=64, help="batch size (64, the paper's)")
+    p.add_argument("--lr", type=_pos_float, default=1e-3, help="Adam learning rate (1e-3)")
+    p.add_argument("--eval-every", type=_pos_int, default=200, help="held-out evaluation period")
+    p.add_argument("--checkpoint-every", type=_pos_int, default=200, help="checkpoint period")
     p.add_argument(
         "--random-positions",
         type=int,
@@ -506,9 +544,11 @@ def _add_synth(sub) -> None:
         "--leader", default="red", type=str.lower, choices=_colours(), help="leader colour"
     )
     p.add_argument("--spacing", type=float, default=25.0, help="camera frame's spacing, m (25)")
-    p.add_argument("--sbar", type=float, default=10.0, help="desired spacing, m (10)")
-    p.add_argument("--position", type=float, default=0.0, help="metres travelled along the street")
-    p.add_argument("--scale", type=int, default=2, help="enlarge the PNGs by this factor (2)")
+    p.add_argument("--sbar", type=_pos_float, default=10.0, help="desired spacing, m (10)")
+    p.add_argument(
+        "--position", type=_finite, default=0.0, help="metres travelled along the street"
+    )
+    p.add_argument("--scale", type=_pos_int, default=2, help="enlarge the PNGs by this factor (2)")
     p.add_argument("-o", "--output", default="view.png", help="PNG of the synthesized view")
     p.add_argument("--sheet", help="also write camera | synthesized | true | error here")
     p.set_defaults(run=_cmd_synth)
@@ -518,19 +558,19 @@ def _add_analyze(sub) -> None:
     from jaxpix.control import PAPER_GAIN, ErrorKind
 
     p = sub.add_parser("analyze", help="assumptions, Lemma 1 and Theorem 2: report.md/json")
-    p.add_argument("--sbar", type=float, default=10.0, help="desired spacing, m (10)")
+    p.add_argument("--sbar", type=_pos_float, default=10.0, help="desired spacing, m (10)")
     p.add_argument("--street", default="harbour", help="street of the sweep and Theorem 2")
     p.add_argument(
         "--leader", default="red", type=str.lower, choices=_colours(), help="leader colour"
     )
     p.add_argument("--controller", choices=_values(ErrorKind), default="generalized")
     p.add_argument(
-        "--gain", type=float, default=PAPER_GAIN, help=f"K ({PAPER_GAIN:g}, the paper's)"
+        "--gain", type=_finite, default=PAPER_GAIN, help=f"K ({PAPER_GAIN:g}, the paper's)"
     )
     p.add_argument("--gain-file", help="a tuned scalar or map gain (jaxpix tune -o DIR: DIR/gain)")
     p.add_argument("--grid", type=_grid, default=(9, 9), help="sweep N2xN3 (9x9)")
-    p.add_argument("--duration", type=float, default=30.0, help="sweep horizon, s (30)")
-    p.add_argument("--fps", type=float, default=20.0, help="camera frames per second (20)")
+    p.add_argument("--duration", type=_pos_float, default=30.0, help="sweep horizon, s (30)")
+    p.add_argument("--fps", type=_pos_float, default=20.0, help="camera frames per second (20)")
     p.add_argument("--checkpoint", help="synthesizer directory (default: the shipped one)")
     p.add_argument("-o", "--output", default="analysis-out", help="output directory")
     p.set_defaults(run=_cmd_analyze)
@@ -557,16 +597,16 @@ def _add_tune(sub) -> None:
 
     p = sub.add_parser("tune", help="tune the pixel gain by gradient through the closed loop")
     p.add_argument("--param", choices=_values(GainKind), default="scalar")
-    p.add_argument("--steps", type=int, default=30, help="Adam steps (30)")
-    p.add_argument("--lr", type=float, default=0.05, help="step size in scaled units (0.05)")
+    p.add_argument("--steps", type=_pos_int, default=30, help="Adam steps (30)")
+    p.add_argument("--lr", type=_pos_float, default=0.05, help="step size in scaled units (0.05)")
     p.add_argument("--reference", choices=_values(ReferenceKind), default="learned")
-    p.add_argument("--duration", type=float, default=15.0, help="episode seconds (15)")
-    p.add_argument("--fps", type=float, default=10.0, help="camera frames per second (10)")
-    p.add_argument("--n-train", type=int, default=8, help="tuning episodes (8)")
-    p.add_argument("--n-val", type=int, default=8, help="validation episodes (8)")
-    p.add_argument("--n-test", type=int, default=16, help="held-out test episodes (16)")
-    p.add_argument("--size", type=int, help="image size with --reference oracle (64)")
-    p.add_argument("--grid-points", type=int, default=9, help="scalar grid-search points (9)")
+    p.add_argument("--duration", type=_pos_float, default=15.0, help="episode seconds (15)")
+    p.add_argument("--fps", type=_pos_float, default=10.0, help="camera frames per second (10)")
+    p.add_argument("--n-train", type=_pos_int, default=8, help="tuning episodes (8)")
+    p.add_argument("--n-val", type=_pos_int, default=8, help="validation episodes (8)")
+    p.add_argument("--n-test", type=_pos_int, default=16, help="held-out test episodes (16)")
+    p.add_argument("--size", type=_pos_int, help="image size with --reference oracle (64)")
+    p.add_argument("--grid-points", type=_pos_int, default=9, help="scalar grid-search points (9)")
     _add_plant(p)
     p.add_argument("--checkpoint", help="synthesizer directory (default: the shipped one)")
     p.add_argument("-o", "--output", default="tune-out", help="output directory")
@@ -576,7 +616,7 @@ def _add_tune(sub) -> None:
 def _add_bench(sub) -> None:
     p = sub.add_parser("bench", help="benchmark jaxpix against its peers; write BENCHMARKS.md")
     p.add_argument("--quick", action="store_true", help="a smoke run: tiny sizes, one repeat")
-    p.add_argument("--repeats", type=int, help="timed repeats per measurement (5)")
+    p.add_argument("--repeats", type=_pos_int, help="timed repeats per measurement (5)")
     p.add_argument("-o", "--output", default=".", help="directory for BENCHMARKS.md, bench.json")
     p.set_defaults(run=_cmd_bench)
 

@@ -88,7 +88,7 @@ def test_gallery(tmp_path):
         (["simulate", "--leader", "none"], "argument --leader: invalid choice: 'none'"),
         (["simulate", "--mode", "fuzzy"], "argument --mode: invalid choice"),
         (["tune", "--param", "nope"], "argument --param: invalid choice"),
-        (["render", "--width", "ten"], "argument --width: invalid int value"),
+        (["render", "--width", "ten"], "argument --width: must be a whole number >= 1"),
         (["render", "--width", "0"], "width"),
         (["render", "--fov", "180"], "fov"),
         (
@@ -102,6 +102,36 @@ def test_bad_input_exits_2(tmp_path, capsys, args, words):
     assert main(args) == 2
     err = capsys.readouterr().err.strip()
     assert words in err and "\n" not in err and "Traceback" not in err
+
+
+@pytest.mark.parametrize(
+    "args, words",
+    [
+        (["train", "--lr", "nan"], "argument --lr: must be a finite number"),
+        (["train", "--lr", "0"], "argument --lr: must be a positive number"),
+        (["train", "--lr", "-1"], "argument --lr: must be a positive number"),
+        (["train", "--eval-every", "0"], "argument --eval-every: must be a whole number >= 1"),
+        (["train", "--checkpoint-every", "0"], "argument --checkpoint-every"),
+        (["sweep", "--chunk", "0"], "argument --chunk: must be a whole number >= 1"),
+        (["sweep", "--chunk", "-1"], "argument --chunk"),
+        (["sweep", "--x2-range", "3", "3"], "--x2-range must run from low to high"),
+        (["sweep", "--x3-range", "1", "inf"], "argument --x3-range: must be a finite number"),
+        (["render", "--position", "nan"], "argument --position: must be a finite number"),
+        (["render", "--scale", "0"], "argument --scale: must be a whole number >= 1"),
+        (["render", "--scale", "-2"], "argument --scale"),
+        (["tune", "--size", "0"], "argument --size: must be a whole number >= 1"),
+        (["tune", "--lr", "0"], "argument --lr: must be a positive number"),
+        (["simulate", "--fps", "0"], "argument --fps: must be a positive number"),
+        (["simulate", "--gain", "inf"], "argument --gain: must be a finite number"),
+        (["bench", "--repeats", "0"], "argument --repeats"),
+    ],
+)
+def test_bad_numbers_are_refused_before_any_work(tmp_path, capsys, args, words):
+    out = tmp_path / "out"
+    assert main([*args, "-o", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert words in err and "\n" not in err and "Traceback" not in err
+    assert not out.exists()
 
 
 def test_streets_lists_presets_and_colours(capsys):
@@ -219,7 +249,7 @@ def test_sweep_writes_json_and_heatmap(tmp_path):
         (["simulate", "--sbar", "0"], "sbar"),
         (["simulate", "--controller", "fuzzy"], "controller"),
         (["simulate", "--mode", "euler"], "mode"),
-        (["simulate", "--fps", "0"], "frame rate"),
+        (["simulate", "--fps", "0"], "argument --fps: must be a positive number"),
         (["simulate", "--s0", "0.5"], "s_min"),
         (["sweep", "--x2-range", "-5", "30", "--sbar", "20"], "x2 range"),
         (["simulate", "--leader-profile=-1,0.2,0;3,0,2"], "leader profile times"),
