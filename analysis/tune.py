@@ -76,9 +76,9 @@ def _setup(cfg: TuneSettings):
 def run_tune(out_dir, settings: TuneSettings | None = None, progress: bool = True) -> dict:
     cfg = settings or TuneSettings()
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    camera, ref, train, val, test, sim, dyn = _setup(cfg)
+    camera, ref, train, val, test, sim, dyn = _setup(cfg)  # a bad checkpoint fails before output
+    out.mkdir(parents=True, exist_ok=True)
     cost = CostConfig()
     gain0 = initial_gain(cfg.param, camera)
     meta = {"reference": cfg.reference, "settings": dataclasses.asdict(cfg)}

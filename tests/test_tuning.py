@@ -135,6 +135,13 @@ def test_tune_lowers_the_validation_cost_and_keeps_the_best(tmp_path):
     assert ev["cost"] == pytest.approx(res.best_val, rel=1e-4) and ev["runs"] == 2
 
 
+def test_cli_tune_with_a_missing_checkpoint_leaves_nothing(tmp_path, capsys):
+    out = tmp_path / "t"
+    assert cli.main(["tune", "--checkpoint", str(tmp_path / "none"), "-o", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "no checkpoint" in err and "\n" not in err and not out.exists()
+
+
 @pytest.mark.slow
 def test_cli_tune_and_gain_file(tmp_path, capsys):
     out = tmp_path / "t"
