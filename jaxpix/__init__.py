@@ -9,6 +9,7 @@ Workflows built on it: ``jaxpix.train`` (training the synthesizer) and ``jaxpix.
 from importlib import metadata as _metadata
 
 from jaxpix.camera import Camera
+from jaxpix.checkpoints import seal_checkpoint, verify_checkpoint
 from jaxpix.closedloop import CameraMotion, Mode, SimConfig, Trajectory, observe, simulate
 from jaxpix.control import (
     PAPER_GAIN,
@@ -114,6 +115,9 @@ __all__ = [
     "checkpoint_info",
     "export_synthesizer",
     "load_synthesizer",
+    # checkpoints (checksummed)
+    "seal_checkpoint",
+    "verify_checkpoint",
     # reference and control
     "AbstractReference",
     "OracleReference",

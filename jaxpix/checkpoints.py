@@ -1,16 +1,34 @@
 """Checkpoints with orbax-checkpoint: a pytree of arrays (parameters, optimizer state, step)
 plus a JSON description of the model config, saved atomically (orbax writes to a temporary
 directory and renames it) and restored with one-line errors for a missing, corrupt or
-mismatched checkpoint."""
+mismatched checkpoint.
+
+Every saved step carries ``jaxpix-checksums.json``: the size and SHA-256 of each of its files,
+written (atomically) once orbax has finished the step. Loading verifies it before orbax reads
+a byte, so a flipped, truncated, extended or deleted file is refused with one line naming it,
+instead of loading wrong parameters (orbax's own format does not detect most single-byte
+damage). A step without checksums is one whose save was cut short: a training run resumes from
+the newest sealed step before it; anything else refuses it. Saving refuses non-finite values,
+so the last good checkpoint of a diverging run is never replaced by NaNs.
+"""
 
 from __future__ import annotations
 
+import hashlib
+import json
+import warnings
 from pathlib import Path
 
 import jax
+import jax.numpy as jnp
+import numpy as np
 import orbax.checkpoint as ocp
 
 from jaxpix.errors import JaxpixError
+from jaxpix.files import write_json
+
+CHECKSUMS = "jaxpix-checksums.json"
+_FORMAT = 1
 
 
 def _manager(directory, create: bool, max_to_keep: int = 3) -> ocp.CheckpointManager:
@@ -18,8 +36,44 @@ def _manager(directory, create: bool, max_to_keep: int = 3) -> ocp.CheckpointMan
     return ocp.CheckpointManager(Path(directory).absolute(), options=options)
 
 
+def _step_dir(directory, step: int) -> Path:
+    return Path(directory).absolute() / str(int(step))
+
+
+def _sha256(path: Path) -> str:
+    with open(path, "rb") as f:
+        return hashlib.file_digest(f, "sha256").hexdigest()
+
+
+def _listing(step_dir: Path) -> dict[str, list]:
+    files = sorted(p for p in step_dir.rglob("*") if p.is_file() and p.name != CHECKSUMS)
+    return {str(p.relative_to(step_dir)): [p.stat().st_size, _sha256(p)] for p in files}
+
+
+def _non_finite(state) -> tuple[int, int]:
+    """(non-finite, total) over the floating-point leaves of ``state``."""
+    bad = total = 0
+    for leaf in jax.tree_util.tree_leaves(state):
+        dtype = getattr(leaf, "dtype", None)
+        if dtype is None or not jnp.issubdtype(dtype, jnp.inexact):
+            continue
+        a = np.asarray(leaf)
+        bad += int(a.size - np.count_nonzero(np.isfinite(a)))
+        total += int(a.size)
+    return bad, total
+
+
 def save_checkpoint(directory, step: int, state, config: dict, *, max_to_keep: int = 3) -> None:
-    """Save ``state`` (a pytree of arrays) and ``config`` (JSON-ready) as step ``step``."""
+    """Save ``state`` (a pytree of arrays) and ``config`` (JSON-ready) as step ``step``, then
+    seal it with its checksums. Non-finite values are refused (``JaxpixError``) and nothing
+    is written: the checkpoints already in ``directory`` stay as they were."""
+    bad, total = _non_finite(state)
+    if bad:
+        raise JaxpixError(
+            f"refusing to save step {step} to {str(directory)!r}: {bad} of {total} values are "
+            "not finite (NaN or inf); the checkpoints already there are kept; lower the "
+            "learning rate or check the inputs"
+        )
     with _manager(directory, create=True, max_to_keep=max_to_keep) as mngr:
         mngr.save(
             int(step),
@@ -29,6 +83,60 @@ def save_checkpoint(directory, step: int, state, config: dict, *, max_to_keep: i
             force=True,
         )
         mngr.wait_until_finished()
+    seal_checkpoint(directory, step)
+
+
+def seal_checkpoint(directory, step: int | None = None) -> Path:
+    """Write the checksums of step ``step`` (default: the newest) of ``directory`` as its files
+    are now. ``save_checkpoint`` does this itself; call it only to adopt a checkpoint you trust
+    that was written without them (by orbax directly, or by jaxpix before checksums)."""
+    step = latest_step(directory) if step is None else int(step)
+    if step is None:
+        raise JaxpixError(f"no checkpoint in {str(directory)!r} to seal")
+    step_dir = _step_dir(directory, step)
+    if not step_dir.is_dir():
+        raise JaxpixError(f"no step {step} in {str(directory)!r} to seal")
+    return write_json(step_dir / CHECKSUMS, {"format": _FORMAT, "files": _listing(step_dir)})
+
+
+def is_sealed(directory, step: int) -> bool:
+    return (_step_dir(directory, step) / CHECKSUMS).is_file()
+
+
+def verify_checkpoint(directory, step: int | None = None) -> int:
+    """Check every file of step ``step`` (default: the newest) against its checksums; return
+    the step, or raise a one-line ``JaxpixError`` naming the missing or damaged file."""
+    step = latest_step(directory) if step is None else int(step)
+    if step is None:
+        raise JaxpixError(
+            f"no checkpoint in {str(directory)!r}; train one first or give the right directory"
+        )
+    step_dir = _step_dir(directory, step)
+    sums = step_dir / CHECKSUMS
+    fallback = f"restore it from a good copy, or delete {str(step_dir)!r} to use an older step"
+    if not sums.is_file():
+        raise JaxpixError(
+            f"checkpoint step {step} in {str(directory)!r} has no checksums ({CHECKSUMS}): its "
+            "save was cut short, the copy is incomplete, or it predates checksums; if you trust "
+            f"its files, adopt it with jaxpix.seal_checkpoint({str(directory)!r})"
+        )
+    try:
+        listed = json.loads(sums.read_text())
+        if listed.get("format") != _FORMAT:
+            raise ValueError
+        files = {str(k): (int(v[0]), str(v[1])) for k, v in listed["files"].items()}
+    except (ValueError, KeyError, TypeError, IndexError, AttributeError, UnicodeDecodeError):
+        raise JaxpixError(f"checksum file {str(sums)!r} is damaged; {fallback}") from None
+    for name, (size, digest) in files.items():
+        path = step_dir / name
+        if not path.is_file():
+            raise JaxpixError(f"checkpoint file {str(path)!r} is missing; {fallback}")
+        if path.stat().st_size != size or _sha256(path) != digest:
+            raise JaxpixError(
+                f"checkpoint file {str(path)!r} is damaged (its size or SHA-256 differs from "
+                f"the checksum saved with it); {fallback}"
+            )
+    return step
 
 
 def latest_step(directory) -> int | None:
@@ -39,6 +147,33 @@ def latest_step(directory) -> int | None:
         return mngr.latest_step()
 
 
+def resume_step(directory) -> int | None:
+    """The step a run resumes from: the newest *sealed* step. A newer step without checksums
+    is a save that a kill cut short; it is skipped with a warning (the run saves it again)."""
+    if not Path(directory).is_dir():
+        return None
+    with _manager(directory, create=False) as mngr:
+        steps = sorted(mngr.all_steps(), reverse=True)
+    sealed = [s for s in steps if is_sealed(directory, s)]
+    if not steps or not sealed:
+        return steps[0] if steps else None  # nothing sealed: restoring it explains why
+    if sealed[0] != steps[0]:
+        warnings.warn(
+            f"step {steps[0]} in {str(directory)!r} was not sealed (its save was cut short); "
+            f"resuming from step {sealed[0]}",
+            stacklevel=2,
+        )
+    return sealed[0]
+
+
+def _unreadable(step: int, directory, e: Exception) -> JaxpixError:
+    msg = str(e).splitlines()[0] if str(e) else type(e).__name__
+    return JaxpixError(
+        f"checkpoint step {step} in {str(directory)!r} cannot be read ({msg[:160]}); "
+        "it may be corrupt: delete that step's directory to fall back to an older one"
+    )
+
+
 def restore_checkpoint(
     directory,
     like,
@@ -46,16 +181,13 @@ def restore_checkpoint(
     *,
     holds: str = "a model with config",
     fix: str = "load it with its own config or train a new one",
+    step: int | None = None,
 ):
-    """Restore ``(state, step, saved_config)`` from the newest step in ``directory``. ``like``
-    is a pytree with the state's structure, shapes and dtypes (arrays or ShapeDtypeStructs).
-    With ``config`` given, the saved config must equal it; ``holds`` and ``fix`` word the
-    error when it does not."""
-    step = latest_step(directory)
-    if step is None:
-        raise JaxpixError(
-            f"no checkpoint in {str(directory)!r}; train one first or give the right directory"
-        )
+    """Restore ``(state, step, saved_config)`` from step ``step`` (default: the newest) in
+    ``directory``, after verifying its checksums. ``like`` is a pytree with the state's
+    structure, shapes and dtypes (arrays or ShapeDtypeStructs). With ``config`` given, the
+    saved config must equal it; ``holds`` and ``fix`` word the error when it does not."""
+    step = verify_checkpoint(directory, step)
     abstract = jax.tree_util.tree_map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype), like)
     try:
         with _manager(directory, create=False) as mngr:
@@ -72,22 +204,14 @@ def restore_checkpoint(
     except JaxpixError:
         raise
     except Exception as e:  # orbax raises many types for damaged files
-        msg = str(e).splitlines()[0] if str(e) else type(e).__name__
-        raise JaxpixError(
-            f"checkpoint step {step} in {str(directory)!r} cannot be read ({msg[:160]}); "
-            "it may be corrupt: delete that step's directory to fall back to an older one"
-        ) from None
+        raise _unreadable(step, directory, e) from None
     return out["state"], step, saved_config
 
 
 def restore_raw(directory) -> tuple[object, int, dict]:
     """Restore ``(state, step, saved_config)`` from the newest step in ``directory`` as saved
-    (nested dicts of arrays), without a target structure."""
-    step = latest_step(directory)
-    if step is None:
-        raise JaxpixError(
-            f"no checkpoint in {str(directory)!r}; train one first or give the right directory"
-        )
+    (nested dicts of arrays), without a target structure, after verifying its checksums."""
+    step = verify_checkpoint(directory)
     try:
         with _manager(directory, create=False) as mngr:
             out = mngr.restore(
@@ -97,9 +221,5 @@ def restore_raw(directory) -> tuple[object, int, dict]:
                 ),
             )
     except Exception as e:
-        msg = str(e).splitlines()[0] if str(e) else type(e).__name__
-        raise JaxpixError(
-            f"checkpoint step {step} in {str(directory)!r} cannot be read ({msg[:160]}); "
-            "it may be corrupt: delete that step's directory to fall back to an older one"
-        ) from None
+        raise _unreadable(step, directory, e) from None
     return out["state"], step, out["config"]

@@ -337,9 +337,9 @@ def _save_state(directory, run: _Progress, meta) -> None:
 
 
 def _restore_state(directory, theta, opt_state, meta) -> _Progress | None:
-    from jaxpix.checkpoints import latest_step, restore_checkpoint
+    from jaxpix.checkpoints import restore_checkpoint, resume_step
 
-    if directory is None or latest_step(directory) is None:
+    if directory is None or (resume := resume_step(directory)) is None:
         return None
     like = {
         "theta": theta,
@@ -348,7 +348,7 @@ def _restore_state(directory, theta, opt_state, meta) -> _Progress | None:
         "scalars": jnp.zeros(3, dtype=float),
     }
     tree, step, _ = restore_checkpoint(
-        directory, like, meta, holds="a tuning run with settings",
+        directory, like, meta, step=resume, holds="a tuning run with settings",
         fix="resume it with its own settings or use a new output directory",
     )  # fmt: skip
     # orbax returns arrays committed to a device, which jit keys apart from the uncommitted

@@ -44,6 +44,11 @@ def test_missing_mismatched_and_corrupt(tmp_path):
     for f in (tmp_path / "ck" / "5" / "state").rglob("*"):
         if f.is_file() and f.stat().st_size > 0 and f.suffix not in (".json",):
             f.write_bytes(b"\x00garbage")
+    with pytest.raises(jp.JaxpixError, match="is damaged") as info:
+        restore_checkpoint(tmp_path / "ck", state, META)
+    assert "\n" not in str(info.value)
+    # sealed as it is now (a user adopting it), orbax itself cannot read it: still one line
+    jp.seal_checkpoint(tmp_path / "ck")
     with pytest.raises(jp.JaxpixError, match="cannot be read") as info:
         restore_checkpoint(tmp_path / "ck", state, META)
     assert "\n" not in str(info.value)
@@ -52,3 +57,168 @@ def test_missing_mismatched_and_corrupt(tmp_path):
     save_checkpoint(tmp_path / "ck2", 1, state, META)
     with pytest.raises(jp.JaxpixError):
         restore_checkpoint(tmp_path / "ck2", other)
+
+
+# --- integrity: checksums, the fault test, non-finite values, cut-short saves ------------------
+
+FAULTS = ("flip", "truncate", "append", "delete")
+
+
+def _damage(path, fault: str) -> None:
+    data = path.read_bytes()
+    if fault == "flip":
+        b = bytearray(data or b"\x00")
+        b[len(b) // 2] ^= 0x10
+        path.write_bytes(bytes(b))
+    elif fault == "truncate":
+        path.write_bytes(data[: len(data) // 2])
+    elif fault == "append":
+        path.write_bytes(data + b"\x00")
+    else:
+        path.unlink()
+
+
+def _leaves(tree):
+    return [np.asarray(x) for x in jax.tree_util.tree_leaves(tree)]
+
+
+def _kinds(tmp_path):
+    """(name, pristine directory, load(dir) -> pytree, expected pytree) for each kind of
+    checkpoint jaxpix writes and reads: training, exported synthesizer, tuned gain, shipped."""
+    import shutil
+
+    from jaxpix.gains import initial_gain, load_gain, save_gain
+    from jaxpix.pretrained import export_synthesizer
+
+    state = _state()
+    train = tmp_path / "train"
+    save_checkpoint(train, 3, state, META)
+    export = tmp_path / "export"
+    export_synthesizer(train, export)
+    camera = jp.Camera(width=8, height=8)
+    gain = initial_gain("pixelmap", camera)
+    gain = type(gain)(gain.k + jax.numpy.arange(192.0).reshape(gain.k.shape))
+    gdir = tmp_path / "gain"
+    save_gain(gdir, gain, camera, step=2)
+    shipped = tmp_path / "shipped"
+    shutil.copytree(jp.DEFAULT_CHECKPOINT, shipped)
+    return [
+        ("training", train, lambda d: restore_checkpoint(d, state, META)[0], state),
+        ("exported", export, lambda d: jp.load_synthesizer(d).params, state.params),
+        ("gain", gdir, lambda d: load_gain(d, camera), gain),
+        ("shipped", shipped, lambda d: jp.load_synthesizer(d).params,
+         jp.load_synthesizer().params),
+    ]  # fmt: skip
+
+
+def test_every_damaged_file_is_refused_in_one_line_naming_it(tmp_path):
+    """The fault test: flip a byte in, truncate, extend or delete each file of each kind of
+    checkpoint; every case is refused with one line (or, for harmless damage to the checksum
+    file itself, loads exactly)."""
+    import shutil
+
+    cases = refused = 0
+    for name, pristine, load, expected in _kinds(tmp_path):
+        for a, b in zip(_leaves(load(pristine)), _leaves(expected), strict=True):
+            np.testing.assert_array_equal(a, b)
+        files = sorted(p.relative_to(pristine) for p in pristine.rglob("*") if p.is_file())
+        assert any(f.name == "jaxpix-checksums.json" for f in files), name
+        for rel in files:
+            for fault in FAULTS:
+                case = tmp_path / "case"
+                shutil.rmtree(case, ignore_errors=True)
+                shutil.copytree(pristine, case)
+                _damage(case / rel, fault)
+                cases += 1
+                try:
+                    got = load(case)
+                except jp.JaxpixError as e:
+                    msg = str(e)
+                    assert "\n" not in msg, (name, rel, fault, msg)
+                    if rel.name != "jaxpix-checksums.json":
+                        assert str(case / rel) in msg, (name, rel, fault, msg)
+                    refused += 1
+                    continue
+                # loaded: only if it is exactly the saved state, and never for a data file
+                assert rel.name == "jaxpix-checksums.json", (name, rel, fault)
+                for a, b in zip(_leaves(got), _leaves(expected), strict=True):
+                    np.testing.assert_array_equal(a, b)
+    assert cases > 100 and refused >= cases - 4
+
+
+def test_a_corrupt_checkpoint_is_one_line_on_the_cli_with_no_asyncio_noise(tmp_path):
+    """Before checksums, orbax reached damaged files and its shutdown printed pages of
+    'Event loop is closed' tracebacks after the error line."""
+    import shutil
+    import subprocess
+    import sys
+
+    ck = tmp_path / "ck"
+    shutil.copytree(jp.DEFAULT_CHECKPOINT, ck)
+    _damage(next(ck.rglob("manifest.ocdbt")), "flip")
+    out = tmp_path / "v.png"
+    res = subprocess.run(
+        [sys.executable, "-m", "jaxpix.cli", "synth", "--checkpoint", str(ck), "-o", str(out)],
+        capture_output=True, text=True, timeout=300,
+    )  # fmt: skip
+    assert res.returncode == 2, res.stderr
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and "is damaged" in lines[0], res.stderr
+    assert "Traceback" not in res.stderr and not out.exists()
+
+
+def test_non_finite_values_are_never_saved_and_the_last_good_checkpoint_stays(tmp_path):
+    state = _state()
+    save_checkpoint(tmp_path / "ck", 1, state, META)
+    poisoned = jax.tree_util.tree_map(lambda x: x * np.nan, state)
+    with pytest.raises(jp.JaxpixError, match="not finite") as info:
+        save_checkpoint(tmp_path / "ck", 2, poisoned, META)
+    assert "\n" not in str(info.value)
+    assert latest_step(tmp_path / "ck") == 1
+    restored, step, _ = restore_checkpoint(tmp_path / "ck", state, META)
+    assert step == 1
+    for a, b in zip(_leaves(restored), _leaves(state), strict=True):
+        np.testing.assert_array_equal(a, b)
+
+
+def test_a_save_cut_short_is_refused_on_load_and_skipped_on_resume(tmp_path):
+    from jaxpix.checkpoints import resume_step, seal_checkpoint, verify_checkpoint
+
+    state = _state()
+    bumped = jax.tree_util.tree_map(lambda x: x + 1, state)
+    save_checkpoint(tmp_path / "ck", 1, state, META)
+    save_checkpoint(tmp_path / "ck", 2, bumped, META)
+    (tmp_path / "ck" / "2" / "jaxpix-checksums.json").unlink()  # killed before sealing
+    with pytest.raises(jp.JaxpixError, match="no checksums"):
+        restore_checkpoint(tmp_path / "ck", state, META)
+    with pytest.warns(UserWarning, match="resuming from step 1"):
+        assert resume_step(tmp_path / "ck") == 1
+    restored, step, _ = restore_checkpoint(tmp_path / "ck", state, META, step=1)
+    assert step == 1
+    for a, b in zip(_leaves(restored), _leaves(state), strict=True):
+        np.testing.assert_array_equal(a, b)
+    seal_checkpoint(tmp_path / "ck", 2)  # adopting a trusted checkpoint
+    assert verify_checkpoint(tmp_path / "ck") == 2
+
+
+def test_a_training_stage_that_diverges_stops_and_keeps_its_last_good_checkpoint(tmp_path):
+    """A stage whose parameters turn NaN (while its reported loss is still finite) stops with
+    one line at its next checkpoint; the one before is kept and a resume starts from it."""
+    import jax.numpy as jnp
+
+    from jaxpix.train.finetune import run_stage
+    from jaxpix.train.trainer import TrainState
+
+    def step_fn(state, key):
+        poison = jnp.where(state.step >= 3, jnp.nan, 1.0)
+        params = jax.tree_util.tree_map(lambda p: p * poison, state.params)
+        return TrainState(params, state.opt_state, state.step + 1), {"loss": jnp.float32(0.5)}
+
+    state = _state()
+    kw = dict(steps=6, seed=0, eval_every=2, checkpoint_every=2, desc="t", progress=False)
+    with pytest.raises(jp.JaxpixError, match="not finite") as info:
+        run_stage(tmp_path / "run", META, state, step_fn, lambda p: {}, **kw)
+    assert "\n" not in str(info.value)
+    assert latest_step(tmp_path / "run") == 2
+    restored, step, _ = restore_checkpoint(tmp_path / "run", state, META)
+    assert step == 2 and all(np.isfinite(a).all() for a in _leaves(restored))

@@ -30,7 +30,7 @@ import jax.numpy as jnp
 import optax
 from tqdm.auto import tqdm
 
-from jaxpix.checkpoints import latest_step, restore_checkpoint, save_checkpoint
+from jaxpix.checkpoints import restore_checkpoint, resume_step, save_checkpoint
 from jaxpix.dataset import StreamConfig, sample_views
 from jaxpix.errors import JaxpixError
 from jaxpix.files import atomic_write
@@ -177,9 +177,9 @@ def run_stage(
     stops the run with the last good checkpoint kept."""
     out = Path(out_dir)
     start = 0
-    if latest_step(out) is not None:
+    if (resume := resume_step(out)) is not None:
         state, start, _ = restore_checkpoint(
-            out, state, meta, holds="a run with settings",
+            out, state, meta, step=resume, holds="a run with settings",
             fix="resume with the same settings or give a new directory",
         )  # fmt: skip
     out.mkdir(parents=True, exist_ok=True)

@@ -20,7 +20,7 @@ import numpy as np
 import optax
 from tqdm.auto import tqdm
 
-from jaxpix.checkpoints import latest_step, restore_checkpoint, save_checkpoint
+from jaxpix.checkpoints import restore_checkpoint, resume_step, save_checkpoint
 from jaxpix.dataset import DataConfig, make_dataset
 from jaxpix.errors import JaxpixError, as_enum
 from jaxpix.files import atomic_write
@@ -101,8 +101,8 @@ def train(
     opt, step_fn, eval_fn = _programs(config, lr, steps if schedule is Schedule.COSINE else None)
     state = init_state(cfg, opt, jax.random.key(seed))
     start = 0
-    if latest_step(out) is not None:
-        state, start, _ = restore_checkpoint(out, state, meta)
+    if (resume := resume_step(out)) is not None:
+        state, start, _ = restore_checkpoint(out, state, meta, step=resume)
     per_epoch = len(ds) // batch
     log = out / "log.jsonl"
     lines = log.read_text().splitlines() if log.exists() else []
