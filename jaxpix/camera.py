@@ -21,6 +21,10 @@ from jaxtyping import Array, Float
 
 from jaxpix.errors import JaxpixError, check_range
 
+# the largest image side, in pixels: rendering takes about 0.4 KB of memory per pixel
+# (measured: 1.9 GB at 2048 x 2048), so 4096 x 4096 needs about 7 GB
+MAX_SIDE = 4096
+
 
 @struct.dataclass
 class Camera:
@@ -47,6 +51,11 @@ class Camera:
             v = getattr(self, name)
             if not isinstance(v, numbers.Integral) or isinstance(v, bool) or v < 1:
                 raise JaxpixError(f"camera {name} must be a whole number of pixels >= 1, got {v!r}")
+            if v > MAX_SIDE:
+                raise JaxpixError(
+                    f"camera {name} must be at most {MAX_SIDE} pixels, got {v!r}: a frame takes "
+                    "about 0.4 KB per pixel to render (4096 x 4096: about 7 GB)"
+                )
         if not (isinstance(self.near, int | float) and self.near > 0 and math.isfinite(self.near)):
             raise JaxpixError(f"camera near must be a positive number of metres, got {self.near!r}")
 

@@ -25,49 +25,87 @@ class _Parser(argparse.ArgumentParser):
         raise _UsageError(f"{self.prog}: error: {message}")
 
 
-def _pos_int(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a whole number >= 1, got {text!r}") from None
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"must be a whole number >= 1, got {text!r}")
-    return v
+@dataclasses.dataclass(frozen=True)
+class _Number:
+    """An argparse type: a whole number (``whole``) or a finite number in [lo, hi] (ends
+    excluded with ``open_lo`` / ``open_hi``). Every numeric flag has one: text, NaN, inf or a
+    value outside its range is one line naming the flag, before any work, and no value is so
+    large that it reaches the library as a crash (a 100000 px image, a year of frames)."""
+
+    lo: float
+    hi: float
+    whole: bool = False
+    open_lo: bool = False
+    open_hi: bool = False
+    none: bool = False  # 'none' is a value too (render --spacing)
+
+    @property
+    def __name__(self) -> str:  # argparse names a type by it
+        return "whole number" if self.whole else "number"
+
+    def describe(self) -> str:
+        a, b = (f"{int(x)}" if float(x).is_integer() else f"{x:g}" for x in (self.lo, self.hi))
+        if self.whole:
+            return f"a whole number from {a} to {b}"
+        lo, hi = ("(" if self.open_lo else "["), (")" if self.open_hi else "]")
+        extra = " or 'none'" if self.none else ""
+        return f"a number in {lo}{a}, {b}{hi}{extra}"
+
+    def contains(self, v: float) -> bool:
+        above = v > self.lo if self.open_lo else v >= self.lo
+        below = v < self.hi if self.open_hi else v <= self.hi
+        return math.isfinite(v) and above and below
+
+    def __call__(self, text: str):
+        if self.none and text.strip().lower() == "none":
+            return None
+        try:
+            v = int(text) if self.whole else float(text)
+        except ValueError:
+            v = math.nan
+        if not self.contains(v):
+            raise argparse.ArgumentTypeError(f"must be {self.describe()}, got {text!r}")
+        return v
 
 
-def _finite(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a number, got {text!r}") from None
-    if not math.isfinite(v):
-        raise argparse.ArgumentTypeError(f"must be a finite number, got {text!r}")
-    return v
+_SIDE = _Number(1, 4096, whole=True)  # pixels: camera.MAX_SIDE (a test keeps them equal)
+_SCALE = _Number(1, 16, whole=True)
+_COUNT = _Number(1, 1_000_000, whole=True)  # runs, steps, periods, chunks, episodes
+_BATCH = _Number(1, 4096, whole=True)
+_METRES = _Number(0, 1000, open_lo=True)  # spacings, s̄
+_POSITION = _Number(-1e6, 1e6)  # metres along the street
+_SPEED = _Number(-100, 100)  # m/s
+_STATE = _Number(-1000, 1000)  # error coordinates (m/s, m)
+_GAIN = _Number(-1e6, 1e6)  # throttle per unit mean pixel error
+_SECONDS = _Number(0, 3600, open_lo=True)
+_FPS = _Number(0, 1000, open_lo=True)
+_LR = _Number(0, 10, open_lo=True)
+_FOV = _Number(0, 180, open_lo=True, open_hi=True)  # degrees
+_HEIGHT = _Number(0, 100, open_lo=True)  # metres
+_PITCH = _Number(-60, 60)  # degrees
+_GRID_SIDE = _Number(1, 1000, whole=True)
 
 
-def _pos_float(text: str) -> float:
-    v = _finite(text)
-    if v <= 0:
-        raise argparse.ArgumentTypeError(f"must be a positive number, got {text!r}")
-    return v
+class _List:
+    """An argparse type: comma-separated numbers, each of ``item``, at most ``most`` of them."""
 
+    __name__ = "list"
 
-def _spacing(text: str) -> float | None:
-    if text.strip().lower() == "none":
-        return None
-    try:
-        return float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number of metres or 'none': {text!r}") from None
+    def __init__(self, item: _Number, most: int = 64):
+        self.item, self.most = item, most
 
-
-def _floats(text: str) -> list[float]:
-    try:
-        return [float(t) for t in text.split(",") if t.strip()]
-    except ValueError:
-        raise argparse.ArgumentTypeError(
-            f"not a comma-separated list of numbers: {text!r}"
-        ) from None
+    def __call__(self, text: str) -> list[float]:
+        parts = [t for t in text.split(",") if t.strip()]
+        if not parts or len(parts) > self.most:
+            raise argparse.ArgumentTypeError(
+                f"must be 1 to {self.most} comma-separated numbers, got {text!r}"
+            )
+        try:
+            return [self.item(t) for t in parts]
+        except argparse.ArgumentTypeError:
+            raise argparse.ArgumentTypeError(
+                f"must be comma-separated numbers, each {self.item.describe()}, got {text!r}"
+            ) from None
 
 
 def _values(enum_cls) -> list[str]:
@@ -81,17 +119,50 @@ def _colours() -> list[str]:
     return list(LEADER_COLOURS)
 
 
-def _names(text: str) -> list[str]:
-    return [t.strip() for t in text.split(",") if t.strip()]
+class _Names:
+    """An argparse type: one name (``many=False``) or a comma-separated list of them, each in
+    ``allowed()`` (case-insensitive) or, with ``seeds``, an integer seed. Returns the text (or
+    the list), checked: an unknown name is one line naming the flag."""
+
+    __name__ = "name"
+
+    def __init__(self, allowed, what: str, *, seeds: bool = False, many: bool = False):
+        self.allowed, self.what, self.seeds, self.many = allowed, what, seeds, many
+
+    def _ok(self, name: str) -> bool:
+        if name.lower() in self.allowed():
+            return True
+        return self.seeds and name.lstrip("-").isdigit() and abs(int(name)) < 2**31
+
+    def __call__(self, text: str):
+        names = [t.strip() for t in text.split(",")] if self.many else [text.strip()]
+        bad = [n for n in names if not self._ok(n)] if all(names) else [text]
+        if bad:
+            seeds = " or integer seeds" if self.seeds else ""
+            many = ", comma-separated" if self.many else ""
+            raise argparse.ArgumentTypeError(
+                f"unknown {self.what} {bad[0]!r}; use {', '.join(self.allowed())}{seeds}{many}"
+            )
+        return [n.lower() if n.lower() in self.allowed() else n for n in names] if self.many \
+            else names[0]  # fmt: skip
+
+
+def _streets() -> list[str]:
+    from jaxpix.scene import STREETS
+
+    return list(STREETS)
+
+
+_STREET = _Names(_streets, "street", seeds=True)
 
 
 def _add_camera(p: argparse.ArgumentParser, width: int, height: int) -> None:
     g = p.add_argument_group("camera")
-    g.add_argument("--width", type=_pos_int, default=width, help=f"pixels (default {width})")
-    g.add_argument("--height", type=_pos_int, default=height, help=f"pixels (default {height})")
-    g.add_argument("--fov", type=_finite, default=90.0, help="horizontal field of view, degrees")
-    g.add_argument("--camera-height", type=_pos_float, default=2.4, help="metres above the road")
-    g.add_argument("--pitch", type=_finite, default=0.0, help="degrees, positive looks down")
+    g.add_argument("--width", type=_SIDE, default=width, help=f"pixels (default {width})")
+    g.add_argument("--height", type=_SIDE, default=height, help=f"pixels (default {height})")
+    g.add_argument("--fov", type=_FOV, default=90.0, help="horizontal field of view, degrees")
+    g.add_argument("--camera-height", type=_HEIGHT, default=2.4, help="metres above the road")
+    g.add_argument("--pitch", type=_PITCH, default=0.0, help="degrees, positive looks down")
 
 
 def _camera(args):
@@ -109,21 +180,19 @@ def _camera(args):
 def _cmd_render(args) -> int:
     import jax
 
-    from jaxpix.files import write_json
+    from jaxpix.files import check_output_file, write_json
     from jaxpix.images import save_png
     from jaxpix.renderer import render
     from jaxpix.scene import get_leader, get_street
 
+    check_output_file(args.output)
+    if args.json:
+        check_output_file(args.json)
     camera = _camera(args)
     street = get_street(args.street)
     leader = None if args.spacing is None else get_leader(args.leader)
     if leader is not None:
         leader.check()
-    if leader is not None and (not math.isfinite(args.spacing) or args.spacing <= 0):
-        raise JaxpixError(
-            f"spacing must be a positive number of metres, got {args.spacing:g}; "
-            "or --spacing none for the background only"
-        )
     image = jax.jit(render)(camera, street, leader, args.spacing, args.position)
     path = save_png(image, args.output, scale=args.scale)
     print(f"wrote {path}")
@@ -163,7 +232,7 @@ def _cmd_gallery(args) -> int:
         height=args.height,
         position=args.position,
     )
-    print(f"wrote {png}")
+    print(f"wrote {Path(args.target) / Path(png).relative_to(args.output)}")
     return 0
 
 
@@ -188,7 +257,7 @@ def _cmd_simulate(args) -> int:
         "collided",
     )
     print(" ".join(f"{k}={summary[k]}" for k in keys))
-    print(f"wrote {args.output}/trajectory.csv, trajectory.png, summary.json")
+    print(f"wrote {args.target}/trajectory.csv, trajectory.png, summary.json")
     return 0
 
 
@@ -199,8 +268,6 @@ def _cmd_sweep(args) -> int:
                             ("--x3-range", args.x3_range, args.grid[1])):  # fmt: skip
         if not a < b and n > 1:
             raise JaxpixError(f"{flag} must run from low to high, got {a:g} {b:g}; or grid 1 there")
-    if min(args.grid) < 1:
-        raise JaxpixError(f"--grid needs at least 1x1 initial conditions, got {args.grid}")
 
     agg = sweep_run(
         args.output,
@@ -212,16 +279,18 @@ def _cmd_sweep(args) -> int:
         chunk=args.chunk,
     )
     print(" ".join(f"{k}={v}" for k, v in agg.items()))
-    print(f"wrote {args.output}/sweep.json, sweep.png")
+    print(f"wrote {args.target}/sweep.json, sweep.png")
     return 0
 
 
 def _grid(text: str) -> tuple[int, int]:
     try:
         a, b = text.lower().split("x")
-        return int(a), int(b)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"grid must look like 21x21, got {text!r}") from None
+        return _GRID_SIDE(a), _GRID_SIDE(b)
+    except (ValueError, argparse.ArgumentTypeError):
+        raise argparse.ArgumentTypeError(
+            f"must look like 21x21, each side {_GRID_SIDE.describe()}, got {text!r}"
+        ) from None
 
 
 def _add_loop(p: argparse.ArgumentParser, *, sbar, duration, fps, controller) -> None:
@@ -229,11 +298,9 @@ def _add_loop(p: argparse.ArgumentParser, *, sbar, duration, fps, controller) ->
     from jaxpix.control import PAPER_GAIN, ErrorKind
     from jaxpix.reference import ReferenceKind
 
-    p.add_argument("--sbar", type=_pos_float, default=sbar, help=f"desired spacing, m ({sbar:g})")
-    p.add_argument("--duration", type=_pos_float, default=duration, help=f"seconds ({duration:g})")
-    p.add_argument(
-        "--fps", type=_pos_float, default=fps, help=f"camera frames per second ({fps:g})"
-    )
+    p.add_argument("--sbar", type=_METRES, default=sbar, help=f"desired spacing, m ({sbar:g})")
+    p.add_argument("--duration", type=_SECONDS, default=duration, help=f"seconds ({duration:g})")
+    p.add_argument("--fps", type=_FPS, default=fps, help=f"camera frames per second ({fps:g})")
     p.add_argument("--mode", default="sampled", choices=_values(Mode), help="(sampled)")
     p.add_argument(
         "--background", default="moving", choices=_values(CameraMotion), help="camera (moving)"
@@ -243,18 +310,18 @@ def _add_loop(p: argparse.ArgumentParser, *, sbar, duration, fps, controller) ->
     )
     p.add_argument(
         "--gain",
-        type=_finite,
+        type=_GAIN,
         default=PAPER_GAIN,
         help=f"K, throttle per unit mean pixel error (paper: {PAPER_GAIN:g})",
     )
     p.add_argument("--feedforward", action="store_true", help="feed the steady force forward")
-    p.add_argument("--street", default="downtown", help="preset name or integer seed")
+    p.add_argument("--street", type=_STREET, default="downtown", help="preset name or integer seed")
     p.add_argument(
         "--leader", default="red", type=str.lower, choices=_colours(), help="leader colour"
     )
     p.add_argument("-o", "--output", default="out", help="output directory")
-    p.add_argument("--width", type=_pos_int, default=64, help="camera pixels (64)")
-    p.add_argument("--height", type=_pos_int, default=64, help="camera pixels (64)")
+    p.add_argument("--width", type=_SIDE, default=64, help="camera pixels (64)")
+    p.add_argument("--height", type=_SIDE, default=64, help="camera pixels (64)")
     p.add_argument("--gain-file", help="a tuned gain directory (jaxpix tune -o DIR: DIR/gain)")
     p.add_argument("--reference", default="oracle", choices=_values(ReferenceKind))
     p.add_argument("--checkpoint", help="synthesizer for --reference learned (default: shipped)")
@@ -281,8 +348,6 @@ def _add_plant(p: argparse.ArgumentParser) -> None:
 def _cmd_tune(args) -> int:
     from jaxpix.analysis.tune import TuneSettings, markdown, run_tune
 
-    if args.steps < 1 or args.grid_points < 1:
-        raise JaxpixError("--steps and --grid-points must be >= 1")
     settings = TuneSettings(
         param=args.param,
         steps=args.steps,
@@ -328,8 +393,6 @@ def _cmd_bench(args) -> int:
 
     cfg = BenchSettings.smoke() if args.quick else BenchSettings()
     if args.repeats is not None:
-        if args.repeats < 1:
-            raise JaxpixError("--repeats must be >= 1")
         cfg = dataclasses.replace(cfg, repeats=args.repeats)
     report = run_bench(args.output, cfg)
     missed = [c["comparison"] for c in report["comparisons"] if c.get("met") is False]
@@ -342,10 +405,6 @@ def _cmd_train(args) -> int:
     from jaxpix.dataset import DataConfig
     from jaxpix.train.loop import get_config, train
 
-    if args.steps < 1 or args.batch < 1:
-        raise JaxpixError("steps and batch must be >= 1")
-    if args.random_positions < 0:
-        raise JaxpixError("--random-positions must be >= 0")
     data = DataConfig(size=get_config(args.config).size, n_random_positions=args.random_positions)
     out = train(
         args.output,
@@ -367,15 +426,15 @@ def _cmd_synth(args) -> int:
     import numpy as np
 
     from jaxpix.camera import Camera
-    from jaxpix.files import atomic_write
+    from jaxpix.files import atomic_write, check_output_file
     from jaxpix.images import contact_sheet, psnr, save_png
     from jaxpix.pretrained import load_synthesizer
     from jaxpix.renderer import draw_leader, render_background
     from jaxpix.scene import get_leader, get_street
 
-    for name, v in (("spacing", args.spacing), ("sbar", args.sbar)):
-        if not math.isfinite(v) or v <= 0:
-            raise JaxpixError(f"--{name} must be a positive number of metres, got {v:g}")
+    for path in (args.output, args.sheet):
+        if path:
+            check_output_file(path)
     synth = load_synthesizer(args.checkpoint)
     size = synth.config.size
     camera = Camera(width=size, height=size)
@@ -413,10 +472,6 @@ def _cmd_analyze(args) -> int:
 
     from jaxpix.analysis.analyze import AnalyzeSettings, analyze
 
-    for name in ("sbar", "duration", "fps"):
-        v = getattr(args, name)
-        if not math.isfinite(v) or v <= 0:
-            raise JaxpixError(f"--{name} must be a positive number, got {v:g}")
     settings = AnalyzeSettings(
         gain_file=args.gain_file,
         sbar=args.sbar,
@@ -434,7 +489,7 @@ def _cmd_analyze(args) -> int:
         report = analyze(args.output, settings)
     for w in caught:
         print(f"jaxpix analyze: warning: {w.message}", file=sys.stderr)
-    print(f"wrote {Path(args.output) / 'report.md'} and report.json")
+    print(f"wrote {Path(args.target) / 'report.md'} and report.json")
     print(report["comparison"])
     return 0
 
@@ -444,7 +499,7 @@ def _cmd_demo(args) -> int:
 
     summary = demo(args.output, checkpoint=args.checkpoint, quick=args.quick)
     t = summary["timings"]["total_s"]
-    print(f"wrote {Path(args.output) / 'report.md'} (and figures, loop.gif) in {t:.0f} s")
+    print(f"wrote {Path(args.target) / 'report.md'} (and figures, loop.gif) in {t:.0f} s")
     return 0
 
 
@@ -468,14 +523,19 @@ def _cmd_streets(args) -> int:
 
 def _add_render(sub) -> None:
     p = sub.add_parser("render", help="render one camera frame to PNG")
-    p.add_argument("--street", default="downtown", help="preset name or integer seed")
+    p.add_argument("--street", type=_STREET, default="downtown", help="preset name or integer seed")
     p.add_argument("--leader", default="red", type=str.lower, choices=[*_colours(), "none"],
                    help="leader colour, or none for the background only")  # fmt: skip
-    p.add_argument("--spacing", type=_spacing, default=10.0, help="metres to the leader, or 'none'")
     p.add_argument(
-        "--position", type=_finite, default=0.0, help="metres travelled along the street"
+        "--spacing",
+        type=_Number(0, 1000, open_lo=True, none=True),
+        default=10.0,
+        help="metres to the leader, or 'none'",
     )
-    p.add_argument("--scale", type=_pos_int, default=1, help="enlarge the PNG by this factor")
+    p.add_argument(
+        "--position", type=_POSITION, default=0.0, help="metres travelled along the street"
+    )
+    p.add_argument("--scale", type=_SCALE, default=1, help="enlarge the PNG by this factor")
     p.add_argument("-o", "--output", default="view.png", help="PNG path (default view.png)")
     p.add_argument("--json", help="also write the camera, leader and spacing as JSON here")
     _add_camera(p, 128, 128)
@@ -485,10 +545,14 @@ def _add_render(sub) -> None:
 def _add_gallery(sub) -> None:
     p = sub.add_parser("gallery", help="contact sheet of every street x colour x spacing")
     p.add_argument("-o", "--output", default="gallery", help="output directory")
-    p.add_argument("--streets", type=_names, help="comma-separated (default: all presets)")
-    p.add_argument("--colours", type=_names, help="comma-separated (default: all named)")
-    p.add_argument("--spacings", type=_floats, default=[5.0, 10.0, 20.0, 30.0, 40.0], help="metres")
-    p.add_argument("--position", type=_finite, default=0.0, help="metres travelled")
+    p.add_argument("--streets", type=_Names(_streets, "street", seeds=True, many=True),
+                   help="comma-separated (default: all presets)")  # fmt: skip
+    p.add_argument("--colours", type=_Names(_colours, "colour", many=True),
+                   help="comma-separated (default: all named)")  # fmt: skip
+    p.add_argument(
+        "--spacings", type=_List(_METRES), default=[5.0, 10.0, 20.0, 30.0, 40.0], help="metres"
+    )
+    p.add_argument("--position", type=_POSITION, default=0.0, help="metres travelled")
     _add_camera(p, 96, 72)
     p.set_defaults(run=_cmd_gallery)
 
@@ -496,9 +560,9 @@ def _add_gallery(sub) -> None:
 def _add_simulate(sub) -> None:
     p = sub.add_parser("simulate", help="one closed-loop run: CSV, plot, summary.json")
     _add_loop(p, sbar=20.0, duration=60.0, fps=40.0, controller="plain")
-    p.add_argument("--s0", type=_finite, default=10.0, help="initial spacing, m (10)")
-    p.add_argument("--v1", type=_finite, default=0.0, help="initial leader speed, m/s (0)")
-    p.add_argument("--v2", type=_finite, default=0.0, help="initial follower speed, m/s (0)")
+    p.add_argument("--s0", type=_METRES, default=10.0, help="initial spacing, m (10)")
+    p.add_argument("--v1", type=_SPEED, default=0.0, help="initial leader speed, m/s (0)")
+    p.add_argument("--v2", type=_SPEED, default=0.0, help="initial follower speed, m/s (0)")
     p.set_defaults(run=_cmd_simulate)
 
 
@@ -506,10 +570,10 @@ def _add_sweep(sub) -> None:
     p = sub.add_parser("sweep", help="grid of initial conditions: sweep.json, heatmap")
     _add_loop(p, sbar=20.0, duration=20.0, fps=20.0, controller="generalized")
     p.add_argument("--grid", type=_grid, default=(21, 21), help="N2xN3 (21x21)")
-    p.add_argument("--x2-range", type=_finite, nargs=2, default=[-8.0, 8.0], metavar=("A", "B"))
-    p.add_argument("--x3-range", type=_finite, nargs=2, default=[-4.0, 4.0], metavar=("C", "D"))
-    p.add_argument("--x1", type=_finite, default=0.0, help="initial leader speed error, m/s")
-    p.add_argument("--chunk", type=_pos_int, default=64, help="runs per device per call")
+    p.add_argument("--x2-range", type=_STATE, nargs=2, default=[-8.0, 8.0], metavar=("A", "B"))
+    p.add_argument("--x3-range", type=_STATE, nargs=2, default=[-4.0, 4.0], metavar=("C", "D"))
+    p.add_argument("--x1", type=_STATE, default=0.0, help="initial leader speed error, m/s")
+    p.add_argument("--chunk", type=_COUNT, default=64, help="runs per device per call")
     p.set_defaults(run=_cmd_sweep)
 
 
@@ -519,14 +583,14 @@ def _add_train(sub) -> None:
     p = sub.add_parser("train", help="train the view synthesizer (resumes from -o DIR)")
     p.add_argument("--config", default="default", choices=list(CONFIGS), help="network (default)")
     p.add_argument("-o", "--output", default="checkpoints/synth", help="checkpoint directory")
-    p.add_argument("--steps", type=_pos_int, default=2000, help="total updates (2000)")
-    p.add_argument("--batch", type=_pos_int, default=64, help="batch size (64, the paper's)")
-    p.add_argument("--lr", type=_pos_float, default=1e-3, help="Adam learning rate (1e-3)")
-    p.add_argument("--eval-every", type=_pos_int, default=200, help="held-out evaluation period")
-    p.add_argument("--checkpoint-every", type=_pos_int, default=200, help="checkpoint period")
+    p.add_argument("--steps", type=_COUNT, default=2000, help="total updates (2000)")
+    p.add_argument("--batch", type=_BATCH, default=64, help="batch size (64, the paper's)")
+    p.add_argument("--lr", type=_LR, default=1e-3, help="Adam learning rate (1e-3)")
+    p.add_argument("--eval-every", type=_COUNT, default=200, help="held-out evaluation period")
+    p.add_argument("--checkpoint-every", type=_COUNT, default=200, help="checkpoint period")
     p.add_argument(
         "--random-positions",
-        type=int,
+        type=_Number(0, 100_000, whole=True),
         default=0,
         help="camera positions per street beyond the paper's one (0)",
     )
@@ -539,16 +603,16 @@ def _add_train(sub) -> None:
 def _add_synth(sub) -> None:
     p = sub.add_parser("synth", help="synthesize the reference view from one camera frame")
     p.add_argument("--checkpoint", help="synthesizer directory (default: the shipped one)")
-    p.add_argument("--street", default="downtown", help="preset name or integer seed")
+    p.add_argument("--street", type=_STREET, default="downtown", help="preset name or integer seed")
     p.add_argument(
         "--leader", default="red", type=str.lower, choices=_colours(), help="leader colour"
     )
-    p.add_argument("--spacing", type=float, default=25.0, help="camera frame's spacing, m (25)")
-    p.add_argument("--sbar", type=_pos_float, default=10.0, help="desired spacing, m (10)")
+    p.add_argument("--spacing", type=_METRES, default=25.0, help="camera frame's spacing, m (25)")
+    p.add_argument("--sbar", type=_METRES, default=10.0, help="desired spacing, m (10)")
     p.add_argument(
-        "--position", type=_finite, default=0.0, help="metres travelled along the street"
+        "--position", type=_POSITION, default=0.0, help="metres travelled along the street"
     )
-    p.add_argument("--scale", type=_pos_int, default=2, help="enlarge the PNGs by this factor (2)")
+    p.add_argument("--scale", type=_SCALE, default=2, help="enlarge the PNGs by this factor (2)")
     p.add_argument("-o", "--output", default="view.png", help="PNG of the synthesized view")
     p.add_argument("--sheet", help="also write camera | synthesized | true | error here")
     p.set_defaults(run=_cmd_synth)
@@ -558,19 +622,21 @@ def _add_analyze(sub) -> None:
     from jaxpix.control import PAPER_GAIN, ErrorKind
 
     p = sub.add_parser("analyze", help="assumptions, Lemma 1 and Theorem 2: report.md/json")
-    p.add_argument("--sbar", type=_pos_float, default=10.0, help="desired spacing, m (10)")
-    p.add_argument("--street", default="harbour", help="street of the sweep and Theorem 2")
+    p.add_argument("--sbar", type=_METRES, default=10.0, help="desired spacing, m (10)")
+    p.add_argument(
+        "--street", type=_STREET, default="harbour", help="street of the sweep and Theorem 2"
+    )
     p.add_argument(
         "--leader", default="red", type=str.lower, choices=_colours(), help="leader colour"
     )
     p.add_argument("--controller", choices=_values(ErrorKind), default="generalized")
     p.add_argument(
-        "--gain", type=_finite, default=PAPER_GAIN, help=f"K ({PAPER_GAIN:g}, the paper's)"
+        "--gain", type=_GAIN, default=PAPER_GAIN, help=f"K ({PAPER_GAIN:g}, the paper's)"
     )
     p.add_argument("--gain-file", help="a tuned scalar or map gain (jaxpix tune -o DIR: DIR/gain)")
     p.add_argument("--grid", type=_grid, default=(9, 9), help="sweep N2xN3 (9x9)")
-    p.add_argument("--duration", type=_pos_float, default=30.0, help="sweep horizon, s (30)")
-    p.add_argument("--fps", type=_pos_float, default=20.0, help="camera frames per second (20)")
+    p.add_argument("--duration", type=_SECONDS, default=30.0, help="sweep horizon, s (30)")
+    p.add_argument("--fps", type=_FPS, default=20.0, help="camera frames per second (20)")
     p.add_argument("--checkpoint", help="synthesizer directory (default: the shipped one)")
     p.add_argument("-o", "--output", default="analysis-out", help="output directory")
     p.set_defaults(run=_cmd_analyze)
@@ -597,16 +663,16 @@ def _add_tune(sub) -> None:
 
     p = sub.add_parser("tune", help="tune the pixel gain by gradient through the closed loop")
     p.add_argument("--param", choices=_values(GainKind), default="scalar")
-    p.add_argument("--steps", type=_pos_int, default=30, help="Adam steps (30)")
-    p.add_argument("--lr", type=_pos_float, default=0.05, help="step size in scaled units (0.05)")
+    p.add_argument("--steps", type=_COUNT, default=30, help="Adam steps (30)")
+    p.add_argument("--lr", type=_LR, default=0.05, help="step size in scaled units (0.05)")
     p.add_argument("--reference", choices=_values(ReferenceKind), default="learned")
-    p.add_argument("--duration", type=_pos_float, default=15.0, help="episode seconds (15)")
-    p.add_argument("--fps", type=_pos_float, default=10.0, help="camera frames per second (10)")
-    p.add_argument("--n-train", type=_pos_int, default=8, help="tuning episodes (8)")
-    p.add_argument("--n-val", type=_pos_int, default=8, help="validation episodes (8)")
-    p.add_argument("--n-test", type=_pos_int, default=16, help="held-out test episodes (16)")
-    p.add_argument("--size", type=_pos_int, help="image size with --reference oracle (64)")
-    p.add_argument("--grid-points", type=_pos_int, default=9, help="scalar grid-search points (9)")
+    p.add_argument("--duration", type=_SECONDS, default=15.0, help="episode seconds (15)")
+    p.add_argument("--fps", type=_FPS, default=10.0, help="camera frames per second (10)")
+    p.add_argument("--n-train", type=_COUNT, default=8, help="tuning episodes (8)")
+    p.add_argument("--n-val", type=_COUNT, default=8, help="validation episodes (8)")
+    p.add_argument("--n-test", type=_COUNT, default=16, help="held-out test episodes (16)")
+    p.add_argument("--size", type=_SIDE, help="image size with --reference oracle (64)")
+    p.add_argument("--grid-points", type=_COUNT, default=9, help="scalar grid-search points (9)")
     _add_plant(p)
     p.add_argument("--checkpoint", help="synthesizer directory (default: the shipped one)")
     p.add_argument("-o", "--output", default="tune-out", help="output directory")
@@ -616,7 +682,7 @@ def _add_tune(sub) -> None:
 def _add_bench(sub) -> None:
     p = sub.add_parser("bench", help="benchmark jaxpix against its peers; write BENCHMARKS.md")
     p.add_argument("--quick", action="store_true", help="a smoke run: tiny sizes, one repeat")
-    p.add_argument("--repeats", type=_pos_int, help="timed repeats per measurement (5)")
+    p.add_argument("--repeats", type=_COUNT, help="timed repeats per measurement (5)")
     p.add_argument("-o", "--output", default=".", help="directory for BENCHMARKS.md, bench.json")
     p.set_defaults(run=_cmd_bench)
 
@@ -657,6 +723,24 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+# commands whose -o directory is a set of reports: written into a hidden directory beside it
+# and moved into place together when the command succeeds, so a failure or a bad input leaves
+# nothing and concurrent runs never mix (train and tune resume from their -o, so they write in
+# place; each of their files and checkpoints is atomic on its own)
+_STAGED = frozenset({"gallery", "simulate", "sweep", "analyze", "demo", "bench"})
+
+
+def _run(args) -> int:
+    args.target = getattr(args, "output", None)
+    if args.command not in _STAGED:
+        return args.run(args)
+    from jaxpix.files import staged_directory
+
+    with staged_directory(args.target) as stage:
+        args.output = str(stage)
+        return args.run(args)
+
+
 def main(argv: list[str] | None = None) -> int:
     try:
         args = build_parser().parse_args(argv)
@@ -664,7 +748,7 @@ def main(argv: list[str] | None = None) -> int:
         print(e, file=sys.stderr)
         return 2
     try:
-        return args.run(args)
+        return _run(args)
     except JaxpixError as e:
         print(f"jaxpix {args.command}: error: {e}", file=sys.stderr)
         return 2

@@ -1,14 +1,19 @@
 """Files written whole or not at all: atomic writes, JSON, figures.
 
 Every output jaxpix writes goes through ``atomic_write`` (a temporary file in the same directory,
-renamed onto the target), so a reader or a killed run never leaves a partial file.
+renamed onto the target), so a reader or a killed run never leaves a partial file; a command's
+directory of reports goes through ``staged_directory``, so its files appear together or not at
+all.
 """
 
 from __future__ import annotations
 
+import contextlib
+import fcntl
 import json
 import math
 import os
+import shutil
 import tempfile
 from pathlib import Path
 
@@ -17,21 +22,99 @@ import numpy as np
 from jaxpix.errors import JaxpixError
 
 
-def atomic_write(path: str | os.PathLike, write) -> Path:
-    """Call ``write(tmp_path)`` then rename onto ``path``: readers never see a partial file."""
+def check_output_file(path: str | os.PathLike) -> Path:
+    """``path`` as a file jaxpix may write: its directory exists and it is not a directory.
+    Checked for every output of a command before the first is written, so a bad second path
+    leaves no first file behind."""
     path = Path(path)
-    if path.parent and not path.parent.exists():
-        raise JaxpixError(f"directory {str(path.parent)!r} does not exist; create it first")
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=path.suffix)
+    if path.is_dir():
+        raise JaxpixError(f"output {str(path)!r} is a directory; give a file path")
+    parent = path.parent
+    if not parent.is_dir():
+        what = "is not a directory" if parent.exists() else "does not exist"
+        raise JaxpixError(f"directory {str(parent)!r} of {str(path)!r} {what}; create it first")
+    return path
+
+
+def atomic_write(path: str | os.PathLike, write) -> Path:
+    """Call ``write(tmp_path)`` then rename onto ``path``: readers never see a partial file.
+    Errors name ``path``, never the temporary file."""
+    path = check_output_file(path)
+    try:
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=path.suffix)
+    except OSError as e:
+        raise JaxpixError(f"cannot write {str(path)!r}: {e.strerror or e}") from None
     os.close(fd)
     try:
         write(tmp)
         os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600; give the usual permissions
         os.replace(tmp, path)
+    except OSError as e:
+        raise JaxpixError(f"cannot write {str(path)!r}: {e.strerror or e}") from None
     finally:
         if os.path.exists(tmp):
             os.unlink(tmp)
     return path
+
+
+@contextlib.contextmanager
+def staged_directory(path: str | os.PathLike):
+    """Yield a fresh hidden directory beside ``path`` to write a command's outputs into; on
+    success they appear in ``path`` together, on any error nothing appears (not even ``path``
+    or the parents this made). A new ``path`` is one rename; into an existing one each output
+    replaces its namesake (files the run did not write stay) while an exclusive lock on
+    ``path`` is held, so concurrent runs into one directory leave one run's whole set, never
+    a mix of two."""
+    given, path = str(path), Path(path).absolute()
+    if path.exists() and not path.is_dir():
+        raise JaxpixError(f"output {given!r} is a file, not a directory; give a directory")
+    made = [p for p in (path.parent, *path.parent.parents) if not p.exists()]
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        # beside a new directory (one rename), inside an existing one (the same file system,
+        # and no write access needed above it: `-o .`)
+        base = path if path.is_dir() else path.parent
+        stage = Path(tempfile.mkdtemp(dir=base, prefix=f".{path.name}.partial-"))
+    except OSError as e:
+        raise JaxpixError(f"cannot create {given!r}: {e.strerror or e}") from None
+    try:
+        yield stage
+        os.chmod(stage, 0o777 & ~_umask())  # mkdtemp makes 0700
+        if stage.parent == path:
+            _merge(stage, path)
+        else:
+            try:
+                os.rename(stage, path)  # a new directory: all of it at once
+            except OSError:
+                if not path.is_dir():  # not a concurrent run that made it first
+                    raise
+                _merge(stage, path)
+    except BaseException:
+        shutil.rmtree(stage, ignore_errors=True)
+        for p in made:  # innermost first
+            with contextlib.suppress(OSError):
+                p.rmdir()
+        raise
+    finally:
+        shutil.rmtree(stage, ignore_errors=True)
+
+
+def _merge(stage: Path, path: Path) -> None:
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX)  # concurrent runs commit one after the other
+        for entry in sorted(stage.iterdir()):
+            target = path / entry.name
+            if entry.is_dir() and target.is_dir():
+                old = Path(tempfile.mkdtemp(dir=path, prefix=f".{entry.name}.old-"))
+                os.rename(target, old / entry.name)
+                os.rename(entry, target)
+                shutil.rmtree(old, ignore_errors=True)
+            else:
+                os.replace(entry, target)
+    finally:
+        fcntl.flock(fd, fcntl.LOCK_UN)
+        os.close(fd)
 
 
 def _umask() -> int:

@@ -1,6 +1,7 @@
 """The command line: outputs, and bad input as exit status 2 with one line and no traceback."""
 
 import json
+import os
 import subprocess
 import sys
 
@@ -88,7 +89,7 @@ def test_gallery(tmp_path):
         (["simulate", "--leader", "none"], "argument --leader: invalid choice: 'none'"),
         (["simulate", "--mode", "fuzzy"], "argument --mode: invalid choice"),
         (["tune", "--param", "nope"], "argument --param: invalid choice"),
-        (["render", "--width", "ten"], "argument --width: must be a whole number >= 1"),
+        (["render", "--width", "ten"], "argument --width: must be"),
         (["render", "--width", "0"], "width"),
         (["render", "--fov", "180"], "fov"),
         (
@@ -107,22 +108,22 @@ def test_bad_input_exits_2(tmp_path, capsys, args, words):
 @pytest.mark.parametrize(
     "args, words",
     [
-        (["train", "--lr", "nan"], "argument --lr: must be a finite number"),
-        (["train", "--lr", "0"], "argument --lr: must be a positive number"),
-        (["train", "--lr", "-1"], "argument --lr: must be a positive number"),
-        (["train", "--eval-every", "0"], "argument --eval-every: must be a whole number >= 1"),
+        (["train", "--lr", "nan"], "argument --lr: must be"),
+        (["train", "--lr", "0"], "argument --lr: must be"),
+        (["train", "--lr", "-1"], "argument --lr: must be"),
+        (["train", "--eval-every", "0"], "argument --eval-every: must be"),
         (["train", "--checkpoint-every", "0"], "argument --checkpoint-every"),
-        (["sweep", "--chunk", "0"], "argument --chunk: must be a whole number >= 1"),
+        (["sweep", "--chunk", "0"], "argument --chunk: must be"),
         (["sweep", "--chunk", "-1"], "argument --chunk"),
         (["sweep", "--x2-range", "3", "3"], "--x2-range must run from low to high"),
-        (["sweep", "--x3-range", "1", "inf"], "argument --x3-range: must be a finite number"),
-        (["render", "--position", "nan"], "argument --position: must be a finite number"),
-        (["render", "--scale", "0"], "argument --scale: must be a whole number >= 1"),
+        (["sweep", "--x3-range", "1", "inf"], "argument --x3-range: must be"),
+        (["render", "--position", "nan"], "argument --position: must be"),
+        (["render", "--scale", "0"], "argument --scale: must be"),
         (["render", "--scale", "-2"], "argument --scale"),
-        (["tune", "--size", "0"], "argument --size: must be a whole number >= 1"),
-        (["tune", "--lr", "0"], "argument --lr: must be a positive number"),
-        (["simulate", "--fps", "0"], "argument --fps: must be a positive number"),
-        (["simulate", "--gain", "inf"], "argument --gain: must be a finite number"),
+        (["tune", "--size", "0"], "argument --size: must be"),
+        (["tune", "--lr", "0"], "argument --lr: must be"),
+        (["simulate", "--fps", "0"], "argument --fps: must be"),
+        (["simulate", "--gain", "inf"], "argument --gain: must be"),
         (["bench", "--repeats", "0"], "argument --repeats"),
     ],
 )
@@ -249,7 +250,7 @@ def test_sweep_writes_json_and_heatmap(tmp_path):
         (["simulate", "--sbar", "0"], "sbar"),
         (["simulate", "--controller", "fuzzy"], "controller"),
         (["simulate", "--mode", "euler"], "mode"),
-        (["simulate", "--fps", "0"], "argument --fps: must be a positive number"),
+        (["simulate", "--fps", "0"], "argument --fps: must be"),
         (["simulate", "--s0", "0.5"], "s_min"),
         (["sweep", "--x2-range", "-5", "30", "--sbar", "20"], "x2 range"),
         (["simulate", "--leader-profile=-1,0.2,0;3,0,2"], "leader profile times"),
@@ -291,3 +292,44 @@ def test_simulate_with_a_braking_leader_on_the_seed_plant(tmp_path):
     assert abs(v1[-1]) < 0.01  # braked at 0.2 s with 4 m/s^2: stopped, and stays so
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["settings"]["leader_profile"] == "brake:0.2:4"
+
+
+def test_concurrent_simulate_runs_into_one_directory_leave_one_whole_run(tmp_path):
+    """Two runs into the same -o, differing only in --v1: the directory ends with the summary
+    and the trajectory of one run, never one file from each (issue 16 saw a mix in 1 of 5)."""
+    out = tmp_path / "out"
+    base = [sys.executable, "-m", "jaxpix.cli", "simulate", "-o", str(out), "--width", "8",
+            "--height", "8", "--duration", "1", "--fps", "5"]  # fmt: skip
+    for _ in range(2):
+        procs = [subprocess.Popen([*base, "--v1", v], stdout=subprocess.DEVNULL,
+                                  stderr=subprocess.PIPE) for v in ("0.5", "1.5")]  # fmt: skip
+        for p in procs:
+            assert p.wait(timeout=300) == 0, p.stderr.read()
+        summary = json.loads((out / "summary.json").read_text())
+        first = (out / "trajectory.csv").read_text().splitlines()[1].split(",")
+        assert float(first[2]) == pytest.approx(summary["settings"]["v1_0_mps"])  # v1 at t = 0
+        assert sorted(p.name for p in out.iterdir()) == [
+            "summary.json", "trajectory.csv", "trajectory.png"]  # fmt: skip
+
+
+def test_a_failed_run_leaves_nothing_and_errors_name_the_path_given(tmp_path, capsys):
+    (tmp_path / "file").write_text("x")
+    (tmp_path / "dir").mkdir()
+    cases = [
+        (["simulate", "-o", "file", "--width", "8", "--height", "8"], "'file' is a file"),
+        (["render", "-o", "dir", "--width", "8", "--height", "8"], "'dir' is a directory"),
+        (["render", "-o", "v.png", "--json", "missing/m.json"], "'missing' of 'missing/m.json'"),
+        (["synth", "-o", "v.png", "--sheet", "missing/s.png"], "'missing' of 'missing/s.png'"),
+        (["simulate", "-o", "new/deep", "--street", "1", "--leader-profile", "brake:x:2"],
+         "leader profile"),
+    ]  # fmt: skip
+    cwd = os.getcwd()
+    os.chdir(tmp_path)
+    try:
+        for args, words in cases:
+            assert main(args) == 2, args
+            err = capsys.readouterr().err.strip()
+            assert words in err and "\n" not in err and ".partial" not in err, err
+            assert sorted(p.name for p in tmp_path.iterdir()) == ["dir", "file"], args
+    finally:
+        os.chdir(cwd)

@@ -179,7 +179,7 @@ def test_cli_synth_and_export(tmp_path, exported, trained, capsys):
     assert Image.open(view).size == (16, 16) and Image.open(sheet).size[0] > 64
     assert "PSNR" in capsys.readouterr().out
     assert cli.main([*argv[:3], "--sbar", "-1", "-o", str(view)]) == 2
-    assert "argument --sbar: must be a positive number" in capsys.readouterr().err
+    assert "argument --sbar: must be a number in (0, 1000]" in capsys.readouterr().err
     assert cli.main(["synth", "--checkpoint", str(tmp_path / "none")]) == 2
     assert "no checkpoint" in capsys.readouterr().err
     # export: the parameters alone, the same network, smaller than the training directory
