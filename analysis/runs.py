@@ -177,7 +177,6 @@ def sweep_run(
     ref = st.make_reference()
     start = time.perf_counter()
     summ = jp.sweep(scene, dyn, ctrl, inits, reference=ref, config=config, chunk=chunk)
-    out.mkdir(parents=True, exist_ok=True)
     wall = time.perf_counter() - start
     per = summary_dict(summ)
     bound = np.asarray(summ.ultimate_bound_m).reshape(grid)
@@ -192,7 +191,11 @@ def sweep_run(
         "wall_time_s": wall,
         "runs_per_s": len(inits) / wall,
         "devices": len(jax.devices()),
+        "processes": jax.process_count(),
     }
+    if jax.process_index() != 0:  # a distributed sweep: process 0 writes the whole result
+        return aggregate
+    out.mkdir(parents=True, exist_ok=True)
     result = {
         "aggregate": aggregate,
         "grid": {

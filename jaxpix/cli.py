@@ -261,9 +261,34 @@ def _cmd_simulate(args) -> int:
     return 0
 
 
+def _address(text: str) -> str:
+    host, _, port = text.rpartition(":")
+    if not host or not port.isdigit() or not 0 < int(port) < 65536:
+        raise argparse.ArgumentTypeError(f"must be host:port, e.g. 10.0.0.1:12345, got {text!r}")
+    return text
+
+
+def _distributed(args) -> bool:
+    """Join the distributed run the flags describe (all three or none); True if one."""
+    given = [args.coordinator is not None, args.processes is not None, args.process_id is not None]
+    if not any(given):
+        return False
+    if not all(given):
+        raise JaxpixError("a distributed sweep needs --coordinator, --processes and --process-id")
+    if args.process_id >= args.processes:
+        raise JaxpixError(
+            f"--process-id must be below --processes ({args.processes}), got {args.process_id}"
+        )
+    from jaxpix.distributed import initialize
+
+    initialize(args.coordinator, args.processes, args.process_id)
+    return True
+
+
 def _cmd_sweep(args) -> int:
     from jaxpix.analysis.runs import sweep_run
 
+    distributed = _distributed(args)
     for flag, (a, b), n in (("--x2-range", args.x2_range, args.grid[0]),
                             ("--x3-range", args.x3_range, args.grid[1])):  # fmt: skip
         if not a < b and n > 1:
@@ -279,7 +304,8 @@ def _cmd_sweep(args) -> int:
         chunk=args.chunk,
     )
     print(" ".join(f"{k}={v}" for k, v in agg.items()))
-    print(f"wrote {args.target}/sweep.json, sweep.png")
+    if not distributed or args.process_id == 0:
+        print(f"wrote {args.target}/sweep.json, sweep.png")
     return 0
 
 
@@ -574,6 +600,10 @@ def _add_sweep(sub) -> None:
     p.add_argument("--x3-range", type=_STATE, nargs=2, default=[-4.0, 4.0], metavar=("C", "D"))
     p.add_argument("--x1", type=_STATE, default=0.0, help="initial leader speed error, m/s")
     p.add_argument("--chunk", type=_COUNT, default=64, help="runs per device per call")
+    g = p.add_argument_group("several processes or hosts (jax.distributed; see docs/cli.md)")
+    g.add_argument("--coordinator", type=_address, help="host:port of process 0")
+    g.add_argument("--processes", type=_Number(1, 4096, whole=True), help="how many in all")
+    g.add_argument("--process-id", type=_Number(0, 4095, whole=True), help="this one's, from 0")
     p.set_defaults(run=_cmd_sweep)
 
 

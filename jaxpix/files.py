@@ -80,7 +80,12 @@ def staged_directory(path: str | os.PathLike):
     try:
         yield stage
         os.chmod(stage, 0o777 & ~_umask())  # mkdtemp makes 0700
-        if stage.parent == path:
+        if not any(stage.iterdir()):  # a run that wrote nothing makes nothing
+            shutil.rmtree(stage)
+            for p in made:
+                with contextlib.suppress(OSError):
+                    p.rmdir()
+        elif stage.parent == path:
             _merge(stage, path)
         else:
             try:

@@ -153,7 +153,7 @@ def sweep(
     # validate on concrete values, before tracing (tracers skip the checks)
     check_inputs(scene, dynamics, controller, InitialState(*rows.T), config, reference)
     n = rows.shape[0]
-    pieces = []
+    index, pieces, treedef = [], [], None
     bar = tqdm(total=n, desc="sweep", unit="run", disable=not progress)
     for start in range(0, n, per_call):
         part = rows[start : start + per_call]
@@ -161,13 +161,32 @@ def sweep(
         if pad:
             part = np.concatenate([part, np.repeat(part[-1:], pad, axis=0)])
         arr = jax.make_array_from_callback(part.shape, sharding, lambda idx, a=part: a[idx])
-        out = run(arr)
-        if jax.process_count() > 1:
-            from jax.experimental import multihost_utils
-
-            out = multihost_utils.process_allgather(out, tiled=True)
-        out = jax.tree_util.tree_map(lambda a, k=per_call - pad: np.asarray(a)[:k], out)
-        pieces.append(out)
+        leaves, treedef = jax.tree_util.tree_flatten(run(arr))
+        # this process's share: the shards on its own devices, with their global run indices
+        i, values = _local_share(leaves)
+        index.append(i + start)
+        pieces.append(values)
         bar.update(per_call - pad)
     bar.close()
-    return jax.tree_util.tree_map(lambda *a: np.concatenate(a), *pieces)
+    index = np.concatenate(index)
+    values = [np.concatenate(v) for v in zip(*pieces, strict=True)]
+    if jax.process_count() > 1:  # every process's share, gathered once
+        from jax.experimental import multihost_utils
+
+        index, values = multihost_utils.process_allgather((index, values))
+        index, values = index.reshape(-1), [v.reshape(-1, *v.shape[2:]) for v in values]
+    keep = index < n  # the padding of the last call
+    order = np.argsort(index[keep], kind="stable")
+    if not np.array_equal(index[keep][order], np.arange(n)):
+        raise JaxpixError("the processes' shares of the sweep do not cover its runs exactly once")
+    return jax.tree_util.tree_unflatten(treedef, [v[keep][order] for v in values])
+
+
+def _local_share(leaves) -> tuple[np.ndarray, list[np.ndarray]]:
+    """(global indices, values per leaf) of the batch rows held by this process's devices."""
+    shards = [sorted(leaf.addressable_shards, key=lambda s: s.index[0].start or 0)
+              for leaf in leaves]  # fmt: skip
+    index = np.concatenate(
+        [np.arange(s.data.shape[0]) + (s.index[0].start or 0) for s in shards[0]]
+    )
+    return index, [np.concatenate([np.asarray(s.data) for s in ss]) for ss in shards]

@@ -40,7 +40,7 @@ def _flags() -> list[tuple[str, argparse.Action]]:
 
 FLAGS = _flags()
 CHECKABLE = [(c, a) for c, a in FLAGS if isinstance(a.type, CHECKED) or a.choices
-             or a.type is cli._grid]  # fmt: skip
+             or a.type in (cli._grid, cli._address)]  # fmt: skip
 
 
 def _bad(action: argparse.Action, text: str) -> bool:
