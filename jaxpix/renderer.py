@@ -13,7 +13,11 @@ piecewise-smooth function of the spacing, the follower's position and the leader
 * layers are composited back to front with the "over" operator.
 
 Units: metres for the scene, pixels for the image. Images are ``(H, W, 3)``, RGB in [0, 1],
-float32 (float64 if float64 inputs are given with x64 enabled).
+float32 (float64 if float64 inputs are given with x64 enabled). Inside, colour images are
+channel-first ``(3, H, W)`` planes, moved to ``(H, W, 3)`` once at the end: XLA's CPU code
+vectorizes an elementwise op along its innermost axis, and an innermost axis of 3 channels
+made the background's colour arithmetic 5-8x slower (``tests/test_render.py`` keeps the
+channel-last form as the reference).
 """
 
 from __future__ import annotations
@@ -100,15 +104,27 @@ def quad_coverage(camera: Camera, geom: Float[Array, "8"]) -> Float[Array, "H W"
 # Background: road, sidewalks, facades, sky, lamp posts and trees
 
 
+def _planes(colour):
+    """A colour (3,) as channel-first planes (3, 1, 1), broadcasting against (3, H, W)."""
+    return colour[:, None, None]
+
+
 def _sky(street: Street, dx, dy, dz):
     elev = dy / jnp.sqrt(dx**2 + dy**2 + dz**2)
-    t = jnp.clip(elev * 2.0, 0.0, 1.0)[..., None]
-    return street.sky_horizon * (1.0 - t) + street.sky_top * t
+    t = jnp.clip(elev * 2.0, 0.0, 1.0)[None]
+    return _planes(street.sky_horizon) * (1.0 - t) + _planes(street.sky_top) * t
 
 
 def _haze(colour, street: Street, distance):
+    """Colours (..., 3) at ``distance`` (...) m, faded into the haze."""
     k = (1.0 - jnp.exp(-distance / street.haze_distance))[..., None]
     return colour * (1.0 - k) + street.haze_colour * k
+
+
+def _haze_planes(colour, street: Street, distance):
+    """``_haze`` for a channel-first image (3, H, W) at ``distance`` (H, W) m."""
+    k = (1.0 - jnp.exp(-distance / street.haze_distance))[None]
+    return colour * (1.0 - k) + _planes(street.haze_colour) * k
 
 
 def _ground_hit(camera: Camera, u, v):
@@ -158,25 +174,25 @@ def _ground(camera: Camera, street: Street, position, u, v):
     w_side = _stripe(x, wx, rl - cw - sw, rl - cw) + _stripe(x, wx, rr + cw, rr + cw + sw)
     w_verge = jnp.clip(1.0 - w_road - w_curb - w_side, 0.0, 1.0)
     # Asphalt patches and paving joints give the ground texture that moves past the camera.
-    patches = _pulse(zw, wz, 7.3, 0.0, 2.1) * _stripe(x, wx, rl, rr)
-    road = street.road_colour * (1.0 - 0.07 * patches)[..., None]
+    patches = _pulse(zw, wz, 7.3, 0.0, 2.1) * w_road
+    road = _planes(street.road_colour) * (1.0 - 0.07 * patches)[None]
     lines = jax.vmap(
         lambda lx, lw, dash, per: (
             _stripe(x, wx, lx - lw / 2, lx + lw / 2) * _pulse(zw, wz, per, 0.0, dash)
         )
     )(street.line_x, street.line_width, street.line_dash, street.line_period)
-    paint = jnp.sum(lines[..., None] * street.line_colour[:, None, None, :], axis=0)
-    road = road * (1.0 - jnp.sum(lines, 0))[..., None] + paint
+    paint = jnp.einsum("lhw,lc->chw", lines, street.line_colour)
+    road = road * (1.0 - jnp.sum(lines, 0))[None] + paint
     joints = _pulse(zw, wz, street.tile_period, 0.0, 0.05)
-    side = street.sidewalk_colour * (1.0 - 0.3 * joints)[..., None]
+    side = _planes(street.sidewalk_colour) * (1.0 - 0.3 * joints)[None]
     colour = (
-        w_road[..., None] * road
-        + w_curb[..., None] * street.curb_colour
-        + w_side[..., None] * side
-        + w_verge[..., None] * street.verge_colour
+        w_road[None] * road
+        + w_curb[None] * _planes(street.curb_colour)
+        + w_side[None] * side
+        + w_verge[None] * _planes(street.verge_colour)
     )
     dist = t * jnp.sqrt(sum(c**2 for c in camera.rays(u, v)))
-    return _haze(colour, street, dist)
+    return _haze_planes(colour, street, dist)
 
 
 def _facade(camera: Camera, street: Street, position, u, v):
@@ -187,10 +203,10 @@ def _facade(camera: Camera, street: Street, position, u, v):
     wy, wz = _footprint(lambda uu, vv: _facade_hit(camera, street, uu, vv)[:2], u, v)
     zw = z + position
     offset = jnp.where(left, street.block_offset[0], street.block_offset[1])
-    # Each side's blocks, with colour and height, box-filtered over the footprint: (H, W, 4).
+    # Each side's blocks, with colour and height, box-filtered over the footprint: (4, H, W).
     table = jnp.concatenate([street.block_colour, street.block_height[..., None]], axis=-1)
     attrs = _blocks(zw, wz, offset, street.block_length, table, jnp.where(left, 0, 1))
-    base, height = attrs[..., :3], attrs[..., 3]
+    base, height = attrs[:3], attrs[3]
     top = jnp.clip(0.5 - _above_line(camera, u, v, wall_x, height), 0.0, 1.0)
     allowed = _stripe(y, wy, street.ground_floor, height - 1.2)
     win = (
@@ -199,34 +215,35 @@ def _facade(camera: Camera, street: Street, position, u, v):
         * allowed
     )
     gap = _pulse(zw, wz, street.block_length, offset - 0.25, 0.5)
-    colour = base * (1.0 - win)[..., None] + street.window_colour * win[..., None]
-    colour = colour * (1.0 - 0.45 * gap)[..., None]
+    colour = base * (1.0 - win)[None] + _planes(street.window_colour) * win[None]
+    colour = colour * (1.0 - 0.45 * gap)[None]
     dist = t * jnp.sqrt(sum(c**2 for c in camera.rays(u, v)))
     ground = 1.0 - jnp.clip(0.5 + _above_line(camera, u, v, wall_x, 0.0), 0.0, 1.0)
-    return _haze(colour, street, dist), top, ground
+    return _haze_planes(colour, street, dist), top, ground
 
 
 def _blocks(z, w, offset, length, table, side):
     """Box filter over [z - w/2, z + w/2] of the piecewise-constant attribute that takes value
     ``table[side, k]`` on block k = floor((z - offset) / length) mod N. Exact for any footprint
     (an integral of a periodic step function, differenced), continuous in z. ``table`` is
-    (2, N, C) and ``side`` selects the row per pixel; returns (..., C)."""
+    (2, N, C) and ``side`` selects the row per pixel; returns (C, ...), channel first."""
     n_blocks = table.shape[1]
     cum = jnp.concatenate([jnp.zeros_like(table[:, :1]), jnp.cumsum(table, axis=1)], axis=1)
-    total = cum[:, -1]  # (2, C)
+    cum, table = jnp.moveaxis(cum, -1, 0), jnp.moveaxis(table, -1, 0)  # (C, 2, N + 1), (C, 2, N)
+    total = cum[:, :, -1]  # (C, 2)
 
     def integral(zz):  # in units of block lengths, up to the cycle count
         q = (zz - offset) / length
         n = jnp.floor(q)
         cycle = jnp.floor(n / n_blocks)
         k = (n - cycle * n_blocks).astype(jnp.int32)
-        part = cum[side, k] + table[side, k] * (q - n)[..., None]
+        part = cum[:, side, k] + table[:, side, k] * (q - n)[None]
         return cycle, part
 
     c_hi, p_hi = integral(z + w / 2)
     c_lo, p_lo = integral(z - w / 2)
     # Differencing the cycle counts first keeps float32 exact far down the street.
-    return ((c_hi - c_lo)[..., None] * total[side] + p_hi - p_lo) * (length / w)[..., None]
+    return ((c_hi - c_lo)[None] * total[:, side] + p_hi - p_lo) * (length / w)[None]
 
 
 def _box_profiles(camera: Camera, x0, x1, y0, y1, z):
@@ -287,15 +304,16 @@ def _furniture(camera: Camera, street: Street, position):
     return cat(rows), cat(cols), cat(weights), cat(colours)
 
 
-def _draw_boxes(image: Image, rows, cols, weight, colour) -> Image:
-    """Draw separable layers that overlap only where they share a colour (posts touch only
-    their own arm, crowns are built of overlapping boxes): coverage adds up (clipped to 1) and
-    colours mix by coverage. Small matrix products instead of ~100 full-image layers."""
+def _draw_boxes(image, rows, cols, weight, colour):
+    """Draw separable layers over a channel-first ``image`` (3, H, W) that overlap only where
+    they share a colour (posts touch only their own arm, crowns are built of overlapping
+    boxes): coverage adds up (clipped to 1) and colours mix by coverage. Small matrix products
+    instead of ~100 full-image layers."""
     wrows = rows * weight[:, None]
     alpha = wrows.T @ cols  # (H, W): sum_k weight_k row_k col_k
-    paint = jnp.einsum("kh,kw,kc->hwc", wrows, cols, colour)
-    mean = paint / jnp.maximum(alpha, 1e-6)[..., None]
-    a = jnp.clip(alpha, 0.0, 1.0)[..., None]
+    paint = jnp.einsum("kh,kw,kc->chw", wrows, cols, colour)
+    mean = paint / jnp.maximum(alpha, 1e-6)[None]
+    a = jnp.clip(alpha, 0.0, 1.0)[None]
     return image * (1.0 - a) + mean * a
 
 
@@ -306,10 +324,10 @@ def render_background(camera: Camera, street: Street, position=0.0) -> Image:
     dx, dy, dz = camera.rays(u, v)
     sky = _sky(street, dx, dy, dz)
     facade, top, ground_cover = _facade(camera, street, position, u, v)
-    image = sky * (1.0 - top)[..., None] + facade * top[..., None]
+    image = sky * (1.0 - top)[None] + facade * top[None]
     ground = _ground(camera, street, position, u, v)
-    image = image * (1.0 - ground_cover)[..., None] + ground * ground_cover[..., None]
-    return _draw_boxes(image, *_furniture(camera, street, position))
+    image = image * (1.0 - ground_cover)[None] + ground * ground_cover[None]
+    return jnp.moveaxis(_draw_boxes(image, *_furniture(camera, street, position)), 0, -1)
 
 
 # ---------------------------------------------------------------------------------------------

@@ -287,3 +287,34 @@ def test_bad_input_is_one_line_error(street, call, match):
     with pytest.raises(jp.JaxpixError, match=match) as info:
         call(street)
     assert "\n" not in str(info.value)
+
+
+def test_channel_first_background_equals_its_plain_channel_last_reference():
+    """The background's colour arithmetic runs on (3, H, W) planes for speed (issue 15); the
+    plain (H, W, 3) form it replaced, kept in tests/reference_renderer.py, gives the same
+    images and the same gradients (position, and street colours and geometry)."""
+    import reference_renderer as plain
+
+    streets = jp.stack([jp.get_street(n) for n in ("downtown", "harbour", "dusk")])
+    positions = jnp.asarray([0.0, 77.7, 431.2])
+    fast = jax.jit(jax.vmap(lambda s, p: renderer.render_background(CAM, s, p)))
+    slow = jax.jit(jax.vmap(lambda s, p: plain.render_background(CAM, s, p)))
+    np.testing.assert_allclose(fast(streets, positions), slow(streets, positions), atol=2e-6)
+    w = jax.random.uniform(jax.random.key(0), (40, 48, 3))
+
+    def loss(fn):
+        def f(s, p):
+            return jnp.sum(w * fn(CAM, s, p))
+
+        return jax.jit(jax.grad(f, argnums=(0, 1)))
+
+    s0 = jp.get_street("harbour")
+    (gs_f, gp_f), (gs_p, gp_p) = (
+        loss(renderer.render_background)(s0, 55.5),
+        loss(plain.render_background)(s0, 55.5),
+    )
+    np.testing.assert_allclose(gp_f, gp_p, rtol=1e-4, atol=1e-4)
+    for name in ("road_colour", "block_colour", "facade_x", "haze_colour", "line_colour"):
+        a, b = np.asarray(getattr(gs_f, name)), np.asarray(getattr(gs_p, name))
+        assert np.abs(b).max() > 0, name  # the gradient is not trivially zero
+        np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-4 * np.abs(b).max(), err_msg=name)
