@@ -74,6 +74,22 @@ def median_seconds(fn, repeats: int) -> float:
     return float(np.median(ts))
 
 
+def xla_flops(jitted, *args) -> float:
+    """Floating-point operations of one call, as XLA's cost analysis counts them (NaN where
+    the backend does not report them)."""
+    cost = jitted.lower(*args).compile().cost_analysis()
+    cost = cost[0] if isinstance(cost, list) else cost
+    return float((cost or {}).get("flops", float("nan")))
+
+
+def matmul_peak_gflops(n: int = 1024, repeats: int = 7) -> float:
+    """The machine's attainable float32 rate here: an n x n matmul, GFLOP/s (median)."""
+    a = jnp.ones((n, n), jnp.float32)
+    f = jax.jit(lambda x: x @ x)
+    jax.block_until_ready(f(a))
+    return 2 * n**3 / median_seconds(lambda: jax.block_until_ready(f(a)), repeats) / 1e9
+
+
 def compare(config_name: str, batch: int, repeats: int = 5) -> list[dict]:
     """Forward and train-step medians (seconds) of jaxpix and PyTorch, alternating."""
     import torch
@@ -124,6 +140,8 @@ def compare(config_name: str, batch: int, repeats: int = 5) -> list[dict]:
 
     for f in (torch_fwd, torch_step, torch_step):
         f()  # warm-up (allocator, Adam state)
+    flops = {"forward": xla_flops(fwd, synth, xi, xb),
+             "train step": xla_flops(step, holder["state"], xb, xi, xr)}  # fmt: skip
     rows = []
     for what, jf, tf in (("forward", jax_fwd, torch_fwd), ("train step", jax_step, torch_step)):
         tj, tt = [], []
@@ -140,6 +158,8 @@ def compare(config_name: str, batch: int, repeats: int = 5) -> list[dict]:
                 "peer": f"PyTorch {torch.__version__}",
                 "peer_s": t,
                 "ratio": j / t,
+                "flops": flops[what],
+                "gflops_per_s": flops[what] / j / 1e9,
             }
         )
     return rows

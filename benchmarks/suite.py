@@ -148,15 +148,18 @@ def bench_torch_rows(cfg: BenchSettings) -> list[dict]:
     except ImportError:
         return [{"comparison": "synthesizer vs PyTorch", "skipped":
                  "PyTorch is not installed: pip install '.[bench]'"}]  # fmt: skip
-    from benchmarks.bench_torch import compare
+    from benchmarks.bench_torch import compare, matmul_peak_gflops
 
     rows = []
+    peak = matmul_peak_gflops()  # the roofline: this machine's matmul rate, in this run
     for name in cfg.torch_configs:
         for b in cfg.torch_batches:
             for r in compare(name, b, cfg.repeats):
                 target = 1.0 if name in ("default", "tiny") else None
                 rows.append(_row(f"{r['comparison']}, {name}, batch {b}", r["jaxpix_s"],
-                                 r["peer"], r["peer_s"], target))  # fmt: skip
+                                 r["peer"], r["peer_s"], target, gflop=r["flops"] / 1e9,
+                                 gflops_per_s=r["gflops_per_s"], matmul_peak_gflops=peak,
+                                 share_of_peak=r["gflops_per_s"] / peak))  # fmt: skip
     return rows
 
 
@@ -486,7 +489,8 @@ def markdown(r: dict) -> str:
             f"| {c['comparison']} | {_fmt(c['jaxpix'], c['unit'])} | {c['peer']} "
             f"| {_fmt(c['peer_value'], c['unit'])} | {c['ratio']:.3g} | {target} | {met} |"
         )
-    extra_keys = ("fps", "vmapped_fps", "python_fps", "vmapped_trajectories_per_s",
+    extra_keys = ("gflop", "gflops_per_s", "matmul_peak_gflops", "share_of_peak",
+                  "fps", "vmapped_fps", "python_fps", "vmapped_trajectories_per_s",
                   "python_trajectories_per_s", "max_state_difference", "xla_peak_gb_forward",
                   "xla_peak_gb_gradient", "process_peak_rss_gb_after_forward",
                   "process_peak_rss_gb_after_gradient", "growth_exponent")  # fmt: skip
