@@ -255,7 +255,7 @@ def bench_frame(p: Problem, cfg: BenchSettings) -> tuple[list[dict], dict]:
             t_render,
             "a closed-loop frame (vmapped)",
             frame,
-            0.10,
+            0.25,  # issue 15's target (an earlier issue's 10 % is out of reach on 2 cores)
             fps=1.0 / t_render,
         ),  # fmt: skip
     ]
@@ -379,6 +379,12 @@ def bench_sweep(p: Problem, cfg: BenchSettings) -> tuple[list[dict], list[dict]]
                  "conditions, time per run", big["s_per_run"],
                  f"{base['initial_conditions']} initial conditions", base["s_per_run"], 1.05,
                  unit="s per run", growth_exponent=exponent)]  # fmt: skip
+    # 10,000 runs of 100 frames, from the largest sweep's time per run and frame (it scales
+    # linearly: the row above), against issue 15's budget of 10 minutes
+    per_frame = big["s_per_run"] / p.sim.n_frames
+    comp.append(_row("learned sweep of 10,000 runs x 100 frames, projected", 1e4 * 100 * per_frame,
+                     "10 minutes", 600.0, 1.0, unit="s",
+                     frames_per_s=1 / per_frame))  # fmt: skip
     return comp, rows
 
 
@@ -490,7 +496,7 @@ def markdown(r: dict) -> str:
             f"| {_fmt(c['peer_value'], c['unit'])} | {c['ratio']:.3g} | {target} | {met} |"
         )
     extra_keys = ("gflop", "gflops_per_s", "matmul_peak_gflops", "share_of_peak",
-                  "fps", "vmapped_fps", "python_fps", "vmapped_trajectories_per_s",
+                  "frames_per_s", "fps", "vmapped_fps", "python_fps", "vmapped_trajectories_per_s",
                   "python_trajectories_per_s", "max_state_difference", "xla_peak_gb_forward",
                   "xla_peak_gb_gradient", "process_peak_rss_gb_after_forward",
                   "process_peak_rss_gb_after_gradient", "growth_exponent")  # fmt: skip

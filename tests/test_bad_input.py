@@ -124,3 +124,13 @@ def test_the_ranges_admit_the_defaults():
                 else "x".join(map(str, a.default)) if isinstance(a.default, tuple)
                 else str(a.default))  # fmt: skip
         assert not _bad(a, text), (command, a.option_strings, text)
+
+
+def test_an_image_too_large_to_render_is_refused_by_the_api_too():
+    import jaxpix as jp
+
+    for side in (MAX_SIDE + 1, 100_000):
+        with pytest.raises(jp.JaxpixError, match=f"at most {MAX_SIDE} pixels") as info:
+            jp.Camera(width=side, height=64)
+        assert "\n" not in str(info.value)
+    assert jp.Camera(width=MAX_SIDE, height=8).width == MAX_SIDE

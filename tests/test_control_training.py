@@ -196,10 +196,13 @@ def test_a_synthesizer_that_copies_its_input_has_the_known_curve():
         assert r["max_du_N"] == pytest.approx(np.abs(star).max(), rel=1e-4, abs=1e-2)
         assert r["eq_noff_m"] is None  # 0 + fbar2 never crosses zero
         assert not r["sign_ok"]
-    # the exact curve is the oracle loop's own force: u* at s̄ is 0
+    # the exact curve is the oracle loop's own force: u* at s̄ is 0, to float32 rounding (one
+    # unit in the last place of a pixel, 6e-8, is 0.4 N of F K = 6461 N x 983; the curve
+    # spans thousands of newtons)
     at = np.searchsorted(s, 10.0)
-    np.testing.assert_allclose(curves.star["generalized"][:, 0, at], 0.0, atol=1e-3)
-    np.testing.assert_allclose(curves.star["plain"][:, 0, at], 0.0, atol=1e-3)
+    np.testing.assert_allclose(curves.star["generalized"][:, 0, at], 0.0, atol=0.1)
+    np.testing.assert_allclose(curves.star["plain"][:, 0, at], 0.0, atol=0.1)
+    assert np.abs(curves.star["generalized"]).max() > 1000
 
 
 # -- the sampler's identity grid -------------------------------------------------------------
