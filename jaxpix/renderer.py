@@ -327,10 +327,7 @@ def render_background(camera: Camera, street: Street, position=0.0) -> Image:
     image = sky * (1.0 - top)[None] + facade * top[None]
     ground = _ground(camera, street, position, u, v)
     image = image * (1.0 - ground_cover)[None] + ground * ground_cover[None]
-    image = jnp.moveaxis(_draw_boxes(image, *_furniture(camera, street, position)), 0, -1)
-    # computed once and stored: fused into each of its consumers instead (the camera frame and
-    # the reference drawn over it), XLA recomputed it per consumer, slower and rounded apart
-    return jax.lax.optimization_barrier(image)
+    return jnp.moveaxis(_draw_boxes(image, *_furniture(camera, street, position)), 0, -1)
 
 
 # ---------------------------------------------------------------------------------------------
