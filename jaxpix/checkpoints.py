@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import shutil
 import warnings
 from pathlib import Path
 
@@ -74,6 +75,11 @@ def save_checkpoint(directory, step: int, state, config: dict, *, max_to_keep: i
             "not finite (NaN or inf); the checkpoints already there are kept; lower the "
             "learning rate or check the inputs"
         )
+    stale = _step_dir(directory, step)
+    if stale.is_dir() and not is_sealed(directory, step):
+        # a save of this step that a kill cut short (resume_step skipped it): orbax refuses
+        # to save over an existing step, and nothing in it was ever trusted
+        shutil.rmtree(stale)
     with _manager(directory, create=True, max_to_keep=max_to_keep) as mngr:
         mngr.save(
             int(step),

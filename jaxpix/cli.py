@@ -54,7 +54,7 @@ class _Number:
     def contains(self, v: float) -> bool:
         above = v > self.lo if self.open_lo else v >= self.lo
         below = v < self.hi if self.open_hi else v <= self.hi
-        return math.isfinite(v) and above and below
+        return above and below and math.isfinite(v)  # the range first: a huge int overflows
 
     def __call__(self, text: str):
         if self.none and text.strip().lower() == "none":
@@ -177,6 +177,13 @@ def _camera(args):
     ).check()
 
 
+def _check_png_side(side: int) -> None:
+    if side > 2 * _SIDE.hi:
+        raise JaxpixError(
+            f"the PNG would be {side} px wide, over {2 * int(_SIDE.hi)}; lower --scale or the size"
+        )
+
+
 def _cmd_render(args) -> int:
     import jax
 
@@ -188,6 +195,7 @@ def _cmd_render(args) -> int:
     check_output_file(args.output)
     if args.json:
         check_output_file(args.json)
+    _check_png_side(max(args.width, args.height) * args.scale)
     camera = _camera(args)
     street = get_street(args.street)
     leader = None if args.spacing is None else get_leader(args.leader)
@@ -463,6 +471,7 @@ def _cmd_synth(args) -> int:
             check_output_file(path)
     synth = load_synthesizer(args.checkpoint)
     size = synth.config.size
+    _check_png_side(size * args.scale * 4)  # the sheet is four views wide
     camera = Camera(width=size, height=size)
     street, leader = get_street(args.street), get_leader(args.leader)
     if leader is None:
@@ -771,7 +780,26 @@ def _run(args) -> int:
         return args.run(args)
 
 
+def _terminate(signum, frame):
+    # SIGTERM (kill, timeout, a cluster's scheduler) ends the run through SystemExit, so a
+    # staged output directory is removed like after any other failure
+    raise SystemExit(128 + signum)
+
+
 def main(argv: list[str] | None = None) -> int:
+    import signal
+    import threading
+
+    main_thread = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGTERM, _terminate) if main_thread else None
+    try:
+        return _main(argv)
+    finally:
+        if main_thread:
+            signal.signal(signal.SIGTERM, previous)
+
+
+def _main(argv) -> int:
     try:
         args = build_parser().parse_args(argv)
     except _UsageError as e:

@@ -39,11 +39,14 @@ def initialize(coordinator: str, processes: int, process_id: int) -> None:
         )
     # cross-process collectives on CPU devices (a no-op for GPU and TPU backends)
     jax.config.update("jax_cpu_collectives_implementation", "gloo")
-    jax.distributed.initialize(
-        coordinator_address=coordinator, num_processes=processes, process_id=process_id
-    )
-
-
-def is_main_process() -> bool:
-    """Whether this process writes a run's files (process 0, or the only one)."""
-    return jax.process_index() == 0
+    try:
+        jax.distributed.initialize(
+            coordinator_address=coordinator, num_processes=processes, process_id=process_id
+        )
+    except Exception as e:  # unreachable coordinator, port in use, mismatched flags
+        msg = str(e).strip().splitlines()[0][:200] if str(e).strip() else type(e).__name__
+        raise JaxpixError(
+            f"cannot join the distributed run at {coordinator} as process {process_id} of "
+            f"{processes} ({msg}); start process 0 first and give every process the same "
+            "--coordinator and --processes"
+        ) from None

@@ -9,7 +9,6 @@ all.
 from __future__ import annotations
 
 import contextlib
-import fcntl
 import json
 import math
 import os
@@ -64,7 +63,7 @@ def staged_directory(path: str | os.PathLike):
     or the parents this made). A new ``path`` is one rename; into an existing one each output
     replaces its namesake (files the run did not write stay) while an exclusive lock on
     ``path`` is held, so concurrent runs into one directory leave one run's whole set, never
-    a mix of two."""
+    a mix of two. A subdirectory the run writes replaces its namesake whole."""
     given, path = str(path), Path(path).absolute()
     if path.exists() and not path.is_dir():
         raise JaxpixError(f"output {given!r} is a file, not a directory; give a directory")
@@ -78,7 +77,10 @@ def staged_directory(path: str | os.PathLike):
     except OSError as e:
         raise JaxpixError(f"cannot create {given!r}: {e.strerror or e}") from None
     try:
-        yield stage
+        try:
+            yield stage
+        except JaxpixError as e:  # name the directory given, not the stage
+            raise JaxpixError(str(e).replace(str(stage), given)) from None
         os.chmod(stage, 0o777 & ~_umask())  # mkdtemp makes 0700
         if not any(stage.iterdir()):  # a run that wrote nothing makes nothing
             shutil.rmtree(stage)
@@ -86,14 +88,14 @@ def staged_directory(path: str | os.PathLike):
                 with contextlib.suppress(OSError):
                     p.rmdir()
         elif stage.parent == path:
-            _merge(stage, path)
+            _merge(stage, path, given)
         else:
             try:
                 os.rename(stage, path)  # a new directory: all of it at once
-            except OSError:
+            except OSError as e:
                 if not path.is_dir():  # not a concurrent run that made it first
-                    raise
-                _merge(stage, path)
+                    raise JaxpixError(f"cannot create {given!r}: {e.strerror or e}") from None
+                _merge(stage, path, given)
     except BaseException:
         shutil.rmtree(stage, ignore_errors=True)
         for p in made:  # innermost first
@@ -104,11 +106,22 @@ def staged_directory(path: str | os.PathLike):
         shutil.rmtree(stage, ignore_errors=True)
 
 
-def _merge(stage: Path, path: Path) -> None:
+def _merge(stage: Path, path: Path, given: str) -> None:
+    import fcntl  # POSIX; imported here so that importing jaxpix does not need it
+
     fd = os.open(path, os.O_RDONLY)
     try:
         fcntl.flock(fd, fcntl.LOCK_EX)  # concurrent runs commit one after the other
-        for entry in sorted(stage.iterdir()):
+        entries = sorted(stage.iterdir())
+        for entry in entries:  # every clash first, so a refused merge moves nothing
+            target = path / entry.name
+            if target.exists() and target.is_dir() != entry.is_dir():
+                kind = "a directory" if target.is_dir() else "a file"
+                raise JaxpixError(
+                    f"{str(Path(given) / entry.name)!r} is {kind}, where this run writes "
+                    f"{'a directory' if entry.is_dir() else 'a file'}; move it or choose another -o"
+                )
+        for entry in entries:
             target = path / entry.name
             if entry.is_dir() and target.is_dir():
                 old = Path(tempfile.mkdtemp(dir=path, prefix=f".{entry.name}.old-"))
@@ -117,6 +130,8 @@ def _merge(stage: Path, path: Path) -> None:
                 shutil.rmtree(old, ignore_errors=True)
             else:
                 os.replace(entry, target)
+    except OSError as e:
+        raise JaxpixError(f"cannot write into {given!r}: {e.strerror or e}") from None
     finally:
         fcntl.flock(fd, fcntl.LOCK_UN)
         os.close(fd)

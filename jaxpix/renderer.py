@@ -16,8 +16,8 @@ Units: metres for the scene, pixels for the image. Images are ``(H, W, 3)``, RGB
 float32 (float64 if float64 inputs are given with x64 enabled). Inside, colour images are
 channel-first ``(3, H, W)`` planes, moved to ``(H, W, 3)`` once at the end: XLA's CPU code
 vectorizes an elementwise op along its innermost axis, and an innermost axis of 3 channels
-made the background's colour arithmetic 5-8x slower (``tests/test_render.py`` keeps the
-channel-last form as the reference).
+made the background's colour arithmetic 5-8x slower (``tests/reference_renderer.py`` keeps
+the channel-last form as the reference, ``tests/test_render.py`` holds them equal).
 """
 
 from __future__ import annotations

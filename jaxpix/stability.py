@@ -184,8 +184,8 @@ def sweep(
 
 def _local_share(leaves) -> tuple[np.ndarray, list[np.ndarray]]:
     """(global indices, values per leaf) of the batch rows held by this process's devices."""
-    shards = [sorted(leaf.addressable_shards, key=lambda s: s.index[0].start or 0)
-              for leaf in leaves]  # fmt: skip
+    shards = [sorted((s for s in leaf.addressable_shards if s.replica_id == 0),
+                     key=lambda s: s.index[0].start or 0) for leaf in leaves]  # fmt: skip
     index = np.concatenate(
         [np.arange(s.data.shape[0]) + (s.index[0].start or 0) for s in shards[0]]
     )

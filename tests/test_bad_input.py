@@ -23,7 +23,8 @@ from hypothesis import strategies as st
 from jaxpix import cli
 from jaxpix.camera import MAX_SIDE
 
-FIXED = ("0", "-1", "nan", "inf", "-inf", "", " ", "1e400", "1e30", "-1e30", "abc", "1.5", "0x10")
+FIXED = ("0", "-1", "nan", "inf", "-inf", "", " ", "1e400", "1e30", "-1e30", "abc", "1.5", "0x10",
+         "1" * 400)  # fmt: skip
 CHECKED = (cli._Number, cli._List, cli._Names)
 
 
@@ -58,15 +59,18 @@ def _bad(action: argparse.Action, text: str) -> bool:
 
 def _run(command: str, action: argparse.Action, text: str) -> None:
     """The case: ``jaxpix COMMAND FLAG TEXT -o DIR`` in an empty directory."""
-    values = [text] * (action.nargs if isinstance(action.nargs, int) else 1)
+    flag = action.option_strings[-1]
+    if isinstance(action.nargs, int):  # each value on its own: the type sees every one
+        args = [flag, *[text] * action.nargs]
+    else:  # FLAG=VALUE, so that a value starting with "-" is not read as an option
+        args = [f"{flag}={text}"]
     with tempfile.TemporaryDirectory() as tmp:
         cwd = os.getcwd()
         os.chdir(tmp)
         err = io.StringIO()
         try:
             with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
-                rc = cli.main([command, f"{action.option_strings[-1]}={values[0]}", *values[1:],
-                               "-o", str(Path(tmp) / "out")])  # fmt: skip
+                rc = cli.main([command, *args, "-o", str(Path(tmp) / "out")])
         finally:
             os.chdir(cwd)
         left = os.listdir(tmp)
@@ -75,6 +79,8 @@ def _run(command: str, action: argparse.Action, text: str) -> None:
     assert rc == 2, case
     assert msg and "\n" not in msg and "Traceback" not in msg, (case, msg)
     assert any(o in msg for o in action.option_strings), (case, msg)
+    if not text.lstrip().startswith("-"):  # argparse reads "-inf" alone as an option
+        assert "expected" not in msg, (case, msg)  # refused by the flag's own check
     assert left == [], (case, left)
 
 

@@ -197,6 +197,13 @@ def test_a_save_cut_short_is_refused_on_load_and_skipped_on_resume(tmp_path):
     assert step == 1
     for a, b in zip(_leaves(restored), _leaves(state), strict=True):
         np.testing.assert_array_equal(a, b)
+    # the resumed run reaches step 2 again and saves it over the cut-short one
+    save_checkpoint(tmp_path / "ck", 2, bumped, META)
+    assert verify_checkpoint(tmp_path / "ck") == 2
+    restored, step, _ = restore_checkpoint(tmp_path / "ck", state, META)
+    for a, b in zip(_leaves(restored), _leaves(bumped), strict=True):
+        np.testing.assert_array_equal(a, b)
+    (tmp_path / "ck" / "2" / "jaxpix-checksums.json").unlink()
     seal_checkpoint(tmp_path / "ck", 2)  # adopting a trusted checkpoint
     assert verify_checkpoint(tmp_path / "ck") == 2
 

@@ -333,3 +333,17 @@ def test_a_failed_run_leaves_nothing_and_errors_name_the_path_given(tmp_path, ca
             assert sorted(p.name for p in tmp_path.iterdir()) == ["dir", "file"], args
     finally:
         os.chdir(cwd)
+
+
+def test_a_merge_that_would_clash_moves_nothing(tmp_path, capsys):
+    """Into an existing -o where a file the run writes is a directory: refused in one line
+    naming it, and none of the run's other files appear."""
+    out = tmp_path / "out"
+    (out / "trajectory.csv").mkdir(parents=True)
+    args = ["simulate", "-o", str(out), "--width", "8", "--height", "8", "--duration", "1",
+            "--fps", "5"]  # fmt: skip
+    assert main(args) == 2
+    err = capsys.readouterr().err.strip()
+    assert "trajectory.csv" in err and "is a directory" in err and "\n" not in err, err
+    assert ".partial" not in err
+    assert sorted(p.name for p in out.iterdir()) == ["trajectory.csv"]

@@ -35,6 +35,7 @@ def test_the_wheel_holds_one_package_and_its_workflows(tmp_path):
     for module in ("jaxpix/train/finetune.py", "jaxpix/analysis/fig9.py", "jaxpix/cli.py"):
         assert module in names
     assert any(n.startswith("jaxpix/assets/synth-default/") for n in names)
+    assert any(n.endswith("/jaxpix-checksums.json") for n in names)  # the shipped one is sealed
     assert not any("benchmarks" in n for n in names)
 
 
