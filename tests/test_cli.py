@@ -347,3 +347,12 @@ def test_a_merge_that_would_clash_moves_nothing(tmp_path, capsys):
     assert "trajectory.csv" in err and "is a directory" in err and "\n" not in err, err
     assert ".partial" not in err
     assert sorted(p.name for p in out.iterdir()) == ["trajectory.csv"]
+
+
+@pytest.mark.slow
+def test_train_refused_for_its_data_leaves_no_directory(tmp_path, capsys):
+    out = tmp_path / "out"
+    args = ["train", "--config", "tiny", "--batch", "4096", "--steps", "1", "-o", str(out)]
+    assert main(args) == 2
+    err = capsys.readouterr().err.strip()
+    assert "larger than the data set" in err and "\n" not in err and not out.exists()

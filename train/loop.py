@@ -93,11 +93,11 @@ def train(
     if data.size != cfg.size:
         raise JaxpixError(f"data size {data.size} does not match the network's {cfg.size}")
     held = dataclasses.replace(data, streets=HELDOUT_STREETS[: max(1, len(data.streets))])
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
     ds, ds_eval = make_dataset(data), make_dataset(held)
     if len(ds) < batch:
         raise JaxpixError(f"batch {batch} is larger than the data set ({len(ds)} tuples)")
+    out = Path(out_dir)  # made only once the inputs are known good: a refusal leaves nothing
+    out.mkdir(parents=True, exist_ok=True)
     opt, step_fn, eval_fn = _programs(config, lr, steps if schedule is Schedule.COSINE else None)
     state = init_state(cfg, opt, jax.random.key(seed))
     start = 0
