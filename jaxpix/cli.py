@@ -132,11 +132,13 @@ class _Names:
     def _ok(self, name: str) -> bool:
         if name.lower() in self.allowed():
             return True
-        return self.seeds and name.lstrip("-").isdigit() and abs(int(name)) < 2**31
+        digits = name.lstrip("-")
+        return self.seeds and digits.isascii() and digits.isdigit() and abs(int(name)) < 2**31
 
     def __call__(self, text: str):
-        names = [t.strip() for t in text.split(",")] if self.many else [text.strip()]
-        bad = [n for n in names if not self._ok(n)] if all(names) else [text]
+        # a list skips empty items ("downtown," is one street), as it always did
+        names = [t.strip() for t in text.split(",") if t.strip()] if self.many else [text.strip()]
+        bad = [n for n in names if not self._ok(n)] if names and all(names) else [text]
         if bad:
             seeds = " or integer seeds" if self.seeds else ""
             many = ", comma-separated" if self.many else ""
@@ -805,8 +807,15 @@ def _main(argv) -> int:
     except _UsageError as e:
         print(e, file=sys.stderr)
         return 2
+    import warnings
+
+    def one_line(message, category, filename, lineno, file=None, line=None):
+        print(f"jaxpix {args.command}: warning: {message}", file=sys.stderr)
+
     try:
-        return _run(args)
+        with warnings.catch_warnings():  # a warning is one line too (a resume past a cut save)
+            warnings.showwarning = one_line
+            return _run(args)
     except JaxpixError as e:
         print(f"jaxpix {args.command}: error: {e}", file=sys.stderr)
         return 2

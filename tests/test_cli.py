@@ -356,3 +356,27 @@ def test_train_refused_for_its_data_leaves_no_directory(tmp_path, capsys):
     assert main(args) == 2
     err = capsys.readouterr().err.strip()
     assert "larger than the data set" in err and "\n" not in err and not out.exists()
+
+
+def test_warnings_are_one_line_and_lists_skip_empty_items(capsys):
+    import warnings
+
+    from jaxpix import cli
+
+    def run(args):  # a stand-in command that warns
+        warnings.warn("step 9 was not sealed; resuming from step 8", stacklevel=1)
+        return 0
+
+    parser = cli.build_parser()
+    args = parser.parse_args(["streets"])
+    args.run = run
+    real = cli.build_parser
+    try:
+        cli.build_parser = lambda: type("P", (), {"parse_args": lambda self, a: args})()
+        assert main(["streets"]) == 0
+    finally:
+        cli.build_parser = real
+    err = capsys.readouterr().err.strip()
+    assert err == "jaxpix streets: warning: step 9 was not sealed; resuming from step 8"
+    names = cli._Names(cli._streets, "street", seeds=True, many=True)
+    assert names("downtown, 12,") == ["downtown", "12"]
