@@ -11,6 +11,7 @@ import math
 import sys
 from pathlib import Path
 
+from jaxpix.camera import MAX_SIDE
 from jaxpix.errors import JaxpixError
 
 
@@ -68,7 +69,7 @@ class _Number:
         return v
 
 
-_SIDE = _Number(1, 4096, whole=True)  # pixels: camera.MAX_SIDE (a test keeps them equal)
+_SIDE = _Number(1, MAX_SIDE, whole=True)  # pixels a side
 _SCALE = _Number(1, 16, whole=True)
 _COUNT = _Number(1, 1_000_000, whole=True)  # runs, steps, periods, chunks, episodes
 _BATCH = _Number(1, 4096, whole=True)
@@ -272,10 +273,12 @@ def _cmd_simulate(args) -> int:
 
 
 def _address(text: str) -> str:
-    host, _, port = text.rpartition(":")
-    if not host or not port.isdigit() or not 0 < int(port) < 65536:
-        raise argparse.ArgumentTypeError(f"must be host:port, e.g. 10.0.0.1:12345, got {text!r}")
-    return text
+    from jaxpix.distributed import check_address
+
+    try:
+        return check_address(text)
+    except JaxpixError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
 
 
 def _distributed(args) -> bool:
@@ -285,11 +288,7 @@ def _distributed(args) -> bool:
         return False
     if not all(given):
         raise JaxpixError("a distributed sweep needs --coordinator, --processes and --process-id")
-    if args.process_id >= args.processes:
-        raise JaxpixError(
-            f"--process-id must be below --processes ({args.processes}), got {args.process_id}"
-        )
-    from jaxpix.distributed import initialize
+    from jaxpix.distributed import initialize  # checks the id against the count
 
     initialize(args.coordinator, args.processes, args.process_id)
     return True

@@ -22,14 +22,21 @@ from jaxpix.errors import JaxpixError
 _ADDRESS = re.compile(r"^[A-Za-z0-9.\-_\[\]:]+:(\d{1,5})$")
 
 
+def check_address(coordinator: str) -> str:
+    """``coordinator`` if it reads host:port (port 1-65535), else a one-line ``JaxpixError``."""
+    m = _ADDRESS.match(str(coordinator))
+    if not m or not 0 < int(m.group(1)) < 65536:
+        raise JaxpixError(f"must be host:port, e.g. 10.0.0.1:12345, got {coordinator!r}")
+    return coordinator
+
+
 def initialize(coordinator: str, processes: int, process_id: int) -> None:
     """Join a run of ``processes`` processes as number ``process_id`` (0 is the one that also
     coordinates, at ``coordinator`` = "host:port"). Call before any other JAX work."""
-    m = _ADDRESS.match(str(coordinator))
-    if not m or not 0 < int(m.group(1)) < 65536:
-        raise JaxpixError(
-            f"coordinator must be host:port, e.g. 10.0.0.1:12345, got {coordinator!r}"
-        )
+    try:
+        check_address(coordinator)
+    except JaxpixError as e:
+        raise JaxpixError(f"the coordinator {e}") from None
     if not (isinstance(processes, int) and processes >= 1):
         raise JaxpixError(f"processes must be a whole number >= 1, got {processes!r}")
     if not (isinstance(process_id, int) and 0 <= process_id < processes):

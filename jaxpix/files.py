@@ -76,34 +76,30 @@ def staged_directory(path: str | os.PathLike):
         stage = Path(tempfile.mkdtemp(dir=base, prefix=f".{path.name}.partial-"))
     except OSError as e:
         raise JaxpixError(f"cannot create {given!r}: {e.strerror or e}") from None
+    committed = False
     try:
         try:
             yield stage
         except JaxpixError as e:  # name the directory given, not the stage
             raise JaxpixError(str(e).replace(str(stage), given)) from None
-        os.chmod(stage, 0o777 & ~_umask())  # mkdtemp makes 0700
-        if not any(stage.iterdir()):  # a run that wrote nothing makes nothing
-            shutil.rmtree(stage)
-            for p in made:
-                with contextlib.suppress(OSError):
-                    p.rmdir()
-        elif stage.parent == path:
-            _merge(stage, path, given)
-        else:
-            try:
-                os.rename(stage, path)  # a new directory: all of it at once
-            except OSError as e:
-                if not path.is_dir():  # not a concurrent run that made it first
-                    raise JaxpixError(f"cannot create {given!r}: {e.strerror or e}") from None
+        if any(stage.iterdir()):  # a run that wrote nothing makes nothing
+            os.chmod(stage, 0o777 & ~_umask())  # mkdtemp makes 0700
+            if stage.parent == path:
                 _merge(stage, path, given)
-    except BaseException:
-        shutil.rmtree(stage, ignore_errors=True)
-        for p in made:  # innermost first
-            with contextlib.suppress(OSError):
-                p.rmdir()
-        raise
+            else:
+                try:
+                    os.rename(stage, path)  # a new directory: all of it at once
+                except OSError as e:
+                    if not path.is_dir():  # not a concurrent run that made it first
+                        raise JaxpixError(f"cannot create {given!r}: {e.strerror or e}") from None
+                    _merge(stage, path, given)
+            committed = True
     finally:
         shutil.rmtree(stage, ignore_errors=True)
+        if not committed:
+            for p in made:  # innermost first
+                with contextlib.suppress(OSError):
+                    p.rmdir()
 
 
 def _merge(stage: Path, path: Path, given: str) -> None:

@@ -91,7 +91,6 @@ def test_every_flag_has_a_checked_type():
     for command, a in FLAGS:
         assert (command, a) in CHECKABLE or a.dest in free, (command, a.option_strings)
     assert len(CHECKABLE) > 80
-    assert cli._SIDE.hi == MAX_SIDE  # the CLI's pixel limit is the camera's
 
 
 @pytest.mark.parametrize("command, action", CHECKABLE,

@@ -64,7 +64,7 @@ def test_bad_distributed_flags_are_one_line(tmp_path, capsys):
     for args, words in [
         (["--coordinator", "127.0.0.1:1"], "needs --coordinator, --processes and --process-id"),
         (["--coordinator", "127.0.0.1:1", "--processes", "2", "--process-id", "2"],
-         "--process-id must be below --processes"),
+         "process id must be in 0..1 for 2 processes"),
         (["--coordinator", "nohost"], "argument --coordinator: must be host:port"),
     ]:  # fmt: skip
         assert main(["sweep", *args, "-o", str(tmp_path / "o")]) == 2
