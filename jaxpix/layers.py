@@ -50,11 +50,12 @@ def _taps_conv(x, w, stride: int, pads):
 
 @functools.partial(jax.custom_vjp, nondiff_argnums=(2, 3))
 def _small_conv(x, w, stride, pads):
-    return _taps_conv(x, w, stride, pads)
+    # each of the kh x kw x cin taps reads x: computed once, not once per tap
+    return _taps_conv(materialize(x), w, stride, pads)
 
 
 def _small_conv_fwd(x, w, stride, pads):
-    return _taps_conv(x, w, stride, pads), (x, w)
+    return _small_conv(x, w, stride, pads), (x, w)
 
 
 def _small_conv_bwd(stride, pads, res, g):
@@ -187,3 +188,17 @@ def first_deconv_dense(x, w, b):
     k = w[1:3, 1:3]  # (2, 2, in, out)
     y = jnp.einsum("nc,hwco->nhwo", x.reshape(n, -1), k)
     return y + b
+
+
+def materialize(x):
+    """``x`` itself, computed once into memory: an identity product over its last axis (exact:
+    each value times 1 plus zeros). XLA's CPU fusion copies an elementwise producer into each
+    consumer, and the synthesizer reads its input image about forty times (the sampler's
+    gathers, the first layer's shifted taps): inside the closed loop every read recomputed
+    the camera image from the background and the car's coverage, 0.6 ms of a 1.7 ms frame.
+    XLA does not fuse through a product, and its CPU pipeline drops optimization barriers."""
+    # rows of 16 values where the size allows: XLA's CPU product is slow on 3-wide rows
+    k = 16 if x.size % 16 == 0 else x.shape[-1]
+    eye = jnp.eye(k, dtype=x.dtype)
+    flat = jnp.matmul(x.reshape(-1, k), eye, precision=jax.lax.Precision.HIGHEST)
+    return flat.reshape(x.shape)

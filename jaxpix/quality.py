@@ -38,6 +38,7 @@ from jaxpix.camera import Camera
 from jaxpix.control import PAPER_GAIN, ErrorKind, error_image, force_error
 from jaxpix.dynamics import CarFollowing
 from jaxpix.errors import JaxpixError, as_enum
+from jaxpix.layers import materialize
 from jaxpix.renderer import draw_leader, render_background
 from jaxpix.scene import get_leader, get_street
 from jaxpix.synthesizer import Synthesizer
@@ -74,7 +75,8 @@ def _program(camera: Camera, gain, s0: float, force_max: float):
     def run(synth, street, leader, position, spacings, sbars):
         bg = render_background(camera, street, position)
         draw = jax.vmap(lambda s: draw_leader(camera, leader, s, bg)[0])
-        y, ybar = draw(spacings), draw(sbars)  # (S, H, W, 3), (B, H, W, 3)
+        # y once in memory: the network and the error images read the same values
+        y, ybar = materialize(draw(spacings)), draw(sbars)  # (S, H, W, 3), (B, H, W, 3)
         y0_hat = synth.batch(y, jnp.full(y.shape[0], s0, y.dtype))
 
         def per_sbar(sb, yb):

@@ -17,6 +17,7 @@ from jaxtyping import Array, Float
 
 from jaxpix.camera import Camera
 from jaxpix.errors import as_enum, check_finite
+from jaxpix.layers import materialize
 from jaxpix.renderer import draw_leader, render_background
 from jaxpix.scene import Scene
 from jaxpix.synthesizer import Synthesizer
@@ -98,6 +99,9 @@ class LearnedReference(AbstractReference):
     def observe(self, scene: Scene, spacing, sbar, position):
         bg = render_background(scene.camera, scene.street, position)
         y, _ = draw_leader(scene.camera, scene.leader, spacing, bg)
+        # one frame for the network and the controller: left to XLA, each would recompute
+        # it in its own fusion, and the two copies could differ in the last bit
+        y = materialize(y)
         return y, self.synth(y, sbar), self._y0(y, lambda: bg)
 
 

@@ -181,7 +181,9 @@ def _ground(camera: Camera, street: Street, position, u, v):
             _stripe(x, wx, lx - lw / 2, lx + lw / 2) * _pulse(zw, wz, per, 0.0, dash)
         )
     )(street.line_x, street.line_width, street.line_dash, street.line_period)
-    paint = jnp.einsum("lhw,lc->chw", lines, street.line_colour)
+    # a static handful of lines: a fused sum (as a contraction over 3 it was a matrix
+    # product with transposes around it)
+    paint = sum(_planes(street.line_colour[i]) * lines[i][None] for i in range(lines.shape[0]))
     road = road * (1.0 - jnp.sum(lines, 0))[None] + paint
     joints = _pulse(zw, wz, street.tile_period, 0.0, 0.05)
     side = _planes(street.sidewalk_colour) * (1.0 - 0.3 * joints)[None]
@@ -205,7 +207,7 @@ def _facade(camera: Camera, street: Street, position, u, v):
     offset = jnp.where(left, street.block_offset[0], street.block_offset[1])
     # Each side's blocks, with colour and height, box-filtered over the footprint: (4, H, W).
     table = jnp.concatenate([street.block_colour, street.block_height[..., None]], axis=-1)
-    attrs = _blocks(zw, wz, offset, street.block_length, table, jnp.where(left, 0, 1))
+    attrs = _blocks(zw, wz, offset, street.block_length, table, left)
     base, height = attrs[:3], attrs[3]
     top = jnp.clip(0.5 - _above_line(camera, u, v, wall_x, height), 0.0, 1.0)
     allowed = _stripe(y, wy, street.ground_floor, height - 1.2)
@@ -222,28 +224,33 @@ def _facade(camera: Camera, street: Street, position, u, v):
     return _haze_planes(colour, street, dist), top, ground
 
 
-def _blocks(z, w, offset, length, table, side):
+def _blocks(z, w, offset, length, table, left):
     """Box filter over [z - w/2, z + w/2] of the piecewise-constant attribute that takes value
-    ``table[side, k]`` on block k = floor((z - offset) / length) mod N. Exact for any footprint
-    (an integral of a periodic step function, differenced), continuous in z. ``table`` is
-    (2, N, C) and ``side`` selects the row per pixel; returns (C, ...), channel first."""
+    ``table[side, k]`` on block k = floor((z - offset) / length) mod N, side 0 where ``left``.
+    Exact for any footprint (an integral of a periodic step function, differenced), continuous
+    in z. ``table`` is (2, N, C); returns (C, ...), channel first.
+
+    Within a cycle the integral is sum_k table[k] * clip(r - k, 0, 1) at r = q mod N: a fixed
+    sum over the N blocks that XLA fuses, where indexing the cumulative table per pixel was
+    a gather, a third of a frame's render time."""
     n_blocks = table.shape[1]
-    cum = jnp.concatenate([jnp.zeros_like(table[:, :1]), jnp.cumsum(table, axis=1)], axis=1)
-    cum, table = jnp.moveaxis(cum, -1, 0), jnp.moveaxis(table, -1, 0)  # (C, 2, N + 1), (C, 2, N)
-    total = cum[:, :, -1]  # (C, 2)
+    # each block's attributes on the side each pixel sees: (C, N, ...), camera and street only
+    side = [jnp.moveaxis(table[i], -1, 0).reshape(table.shape[2], n_blocks, *(1,) * left.ndim)
+            for i in (0, 1)]  # fmt: skip
+    tab = jnp.where(left, side[0], side[1])
+    total = jnp.sum(tab, axis=1)
 
     def integral(zz):  # in units of block lengths, up to the cycle count
         q = (zz - offset) / length
-        n = jnp.floor(q)
-        cycle = jnp.floor(n / n_blocks)
-        k = (n - cycle * n_blocks).astype(jnp.int32)
-        part = cum[:, side, k] + table[:, side, k] * (q - n)[None]
+        cycle = jnp.floor(q / n_blocks)
+        r = q - cycle * n_blocks
+        part = sum(tab[:, k] * jnp.clip(r - k, 0.0, 1.0)[None] for k in range(n_blocks))
         return cycle, part
 
     c_hi, p_hi = integral(z + w / 2)
     c_lo, p_lo = integral(z - w / 2)
     # Differencing the cycle counts first keeps float32 exact far down the street.
-    return ((c_hi - c_lo)[None] * total[:, side] + p_hi - p_lo) * (length / w)[None]
+    return ((c_hi - c_lo)[None] * total + p_hi - p_lo) * (length / w)[None]
 
 
 def _box_profiles(camera: Camera, x0, x1, y0, y1, z):
@@ -310,8 +317,10 @@ def _draw_boxes(image, rows, cols, weight, colour):
     boxes): coverage adds up (clipped to 1) and colours mix by coverage. Small matrix products
     instead of ~100 full-image layers."""
     wrows = rows * weight[:, None]
-    alpha = wrows.T @ cols  # (H, W): sum_k weight_k row_k col_k
-    paint = jnp.einsum("kh,kw,kc->chw", wrows, cols, colour)
+    # one product gives the colours and the coverage, sum_k weight_k row_k col_k, together
+    lhs = jnp.concatenate([colour.T[:, :, None] * wrows[None], wrows[None]])  # (4, K, H)
+    out = jnp.einsum("ckh,kw->chw", lhs, cols)
+    paint, alpha = out[:3], out[3]
     mean = paint / jnp.maximum(alpha, 1e-6)[None]
     a = jnp.clip(alpha, 0.0, 1.0)[None]
     return image * (1.0 - a) + mean * a
@@ -320,7 +329,11 @@ def _draw_boxes(image, rows, cols, weight, colour):
 def render_background(camera: Camera, street: Street, position=0.0) -> Image:
     """The street without the leading car (the paper's y0), seen from ``position`` metres
     along it."""
-    u, v = camera.pixel_centres()
+    # A row vector of columns and a column vector of rows: every per-pixel quantity keeps
+    # only the axes it depends on (the ground's depth and its textures are per row), and
+    # broadcasting fills the image where two meet.
+    u = jnp.arange(camera.width, dtype=jnp.float32)[None, :] + 0.5
+    v = jnp.arange(camera.height, dtype=jnp.float32)[:, None] + 0.5
     dx, dy, dz = camera.rays(u, v)
     sky = _sky(street, dx, dy, dz)
     facade, top, ground_cover = _facade(camera, street, position, u, v)

@@ -42,6 +42,7 @@ from jaxpix.layers import (
     conv_transpose_fast,
     conv_transpose_plain,
     first_deconv_dense,
+    materialize,
 )
 
 _BASE = 16
@@ -168,21 +169,30 @@ def grid_sample(image: Float[Array, "H W C"], grid: Float[Array, "H2 W2 2"]):
     """Bilinear sampling with PyTorch's ``grid_sample(align_corners=False,
     padding_mode='zeros')`` semantics: ``grid[..., 0]`` is x (columns) and ``grid[..., 1]`` is
     y (rows), both in [-1, 1] across the image's outer pixel edges; samples outside read 0.
-    Differentiable with respect to the image and the grid."""
-    h, w = image.shape[:2]
+    Differentiable with respect to the image and the grid.
+
+    Each sample reads its 2 x 2 neighbourhood in one gather, from the image zero-padded by a
+    pixel and packed so that entry (i, j) holds pixels (i-1..i, j-1..j): a quarter of the
+    indexing of four corner gathers, which XLA's CPU gather runs one index at a time."""
+    h, w, c = image.shape
     ix = ((grid[..., 0] + 1.0) * w - 1.0) / 2.0
     iy = ((grid[..., 1] + 1.0) * h - 1.0) / 2.0
     x0, y0 = jnp.floor(ix), jnp.floor(iy)
     fx, fy = ix - x0, iy - y0
+    p = jnp.pad(image, ((1, 1), (1, 1), (0, 0)))
+    quad = jnp.concatenate([p[:-1, :-1], p[:-1, 1:], p[1:, :-1], p[1:, 1:]], axis=-1)
+    # a neighbourhood that is partly outside reads the padding's zeros; one wholly outside is
+    # clamped to the border and its weights are zeroed below
+    row = (jnp.clip(y0, -1, h - 1) + 1).astype(jnp.int32)
+    col = (jnp.clip(x0, -1, w - 1) + 1).astype(jnp.int32)
+    corners = quad[row, col]  # (..., 4 C)
     out = 0.0
-    for dy, wy in ((0, 1.0 - fy), (1, fy)):
-        for dx, wx in ((0, 1.0 - fx), (1, fx)):
+    for k, (dy, wy) in enumerate(((0, 1.0 - fy), (1, fy))):
+        for m, (dx, wx) in enumerate(((0, 1.0 - fx), (1, fx))):
             xi, yi = x0 + dx, y0 + dy
             inside = (xi >= 0) & (xi <= w - 1) & (yi >= 0) & (yi <= h - 1)
-            v = image[
-                jnp.clip(yi, 0, h - 1).astype(jnp.int32), jnp.clip(xi, 0, w - 1).astype(jnp.int32)
-            ]
-            out = out + jnp.where(inside, wx * wy, 0.0)[..., None] * v
+            i = (2 * k + m) * c
+            out = out + jnp.where(inside, wx * wy, 0.0)[..., None] * corners[..., i : i + c]
     return out
 
 
@@ -234,6 +244,7 @@ class Synthesizer:
 
     def batch(self, images: Float[Array, "N S S 3"], sbar: Float[Array, " N"]):
         grid = self.config.grid
+        images = materialize(images)
         return jax.vmap(lambda i, f: warp(i, f, grid))(images, self.flow(images, sbar))
 
     def __call__(self, image: Float[Array, "S S 3"], sbar) -> Float[Array, "S S 3"]:

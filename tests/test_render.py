@@ -91,8 +91,9 @@ def test_blocks_match_brute_force_average():
     length, offset = 7.0, 3.0
     for _ in range(30):
         z, w, side = rng.uniform(-100, 300), rng.uniform(0.05, 120.0), int(rng.integers(2))
+        left = jnp.asarray(side == 0)
         got = np.asarray(
-            renderer._blocks(jnp.float32(z), jnp.float32(w), offset, length, table, side)
+            renderer._blocks(jnp.float32(z), jnp.float32(w), offset, length, table, left)
         )
         zs = np.linspace(z - w / 2, z + w / 2, 100001)
         k = np.floor((zs - offset) / length).astype(int) % scene.N_BLOCKS
@@ -290,8 +291,10 @@ def test_bad_input_is_one_line_error(street, call, match):
 
 
 def test_channel_first_background_equals_its_plain_channel_last_reference():
-    """The background's colour arithmetic runs on (3, H, W) planes for speed (issue 15); the
-    plain (H, W, 3) form it replaced, kept in tests/reference_renderer.py, gives the same
+    """For speed (issue 15) the background's colour arithmetic runs on (3, H, W) planes,
+    quantities that depend on the row or the column alone keep that shape (the ground's
+    textures are per row), and each facade block's share is summed rather than gathered from
+    a cumulative table. The plain form, kept in tests/reference_renderer.py, gives the same
     images and the same gradients (position, and street colours and geometry)."""
     import reference_renderer as plain
 
@@ -299,7 +302,10 @@ def test_channel_first_background_equals_its_plain_channel_last_reference():
     positions = jnp.asarray([0.0, 77.7, 431.2])
     fast = jax.jit(jax.vmap(lambda s, p: renderer.render_background(CAM, s, p)))
     slow = jax.jit(jax.vmap(lambda s, p: plain.render_background(CAM, s, p)))
-    np.testing.assert_allclose(fast(streets, positions), slow(streets, positions), atol=2e-6)
+    # 1e-4 (1/40 of a grey level): the fast form sums each facade block's share where the
+    # reference gathers from a cumulative table, and the box filter divides both roundings by
+    # the pixel's footprint (a few centimetres near the camera)
+    np.testing.assert_allclose(fast(streets, positions), slow(streets, positions), atol=1e-4)
     w = jax.random.uniform(jax.random.key(0), (40, 48, 3))
 
     def loss(fn):

@@ -128,6 +128,56 @@ def test_grid_sample_matches_loop_inside_and_outside():
     np.testing.assert_allclose(syn.warp(image, np.zeros((6, 7, 2), np.float32)), image, atol=1e-6)
 
 
+def _grid_sample_four_gathers(image, grid):
+    """The plain form ``grid_sample`` replaced (issue 15): one gather per corner, clamped
+    indices, weights zeroed outside."""
+    h, w = image.shape[:2]
+    ix = ((grid[..., 0] + 1.0) * w - 1.0) / 2.0
+    iy = ((grid[..., 1] + 1.0) * h - 1.0) / 2.0
+    x0, y0 = jnp.floor(ix), jnp.floor(iy)
+    fx, fy = ix - x0, iy - y0
+    out = 0.0
+    for dy, wy in ((0, 1.0 - fy), (1, fy)):
+        for dx, wx in ((0, 1.0 - fx), (1, fx)):
+            xi, yi = x0 + dx, y0 + dy
+            inside = (xi >= 0) & (xi <= w - 1) & (yi >= 0) & (yi <= h - 1)
+            v = image[
+                jnp.clip(yi, 0, h - 1).astype(jnp.int32), jnp.clip(xi, 0, w - 1).astype(jnp.int32)
+            ]
+            out = out + jnp.where(inside, wx * wy, 0.0)[..., None] * v
+    return out
+
+
+def test_packed_sampler_equals_four_gathers_in_values_and_gradients():
+    """One gather of packed 2 x 2 neighbourhoods against four corner gathers, with samples
+    inside, straddling the border and far outside: same values, same gradients with respect
+    to the image and the grid."""
+    image = jax.random.uniform(jax.random.key(6), (9, 11, 3))
+    grid = jax.random.uniform(jax.random.key(7), (9, 11, 2), minval=-1.8, maxval=1.8)
+    np.testing.assert_allclose(
+        syn.grid_sample(image, grid), _grid_sample_four_gathers(image, grid), atol=1e-6
+    )
+    w = jax.random.normal(jax.random.key(8), (9, 11, 3))
+    grads = [
+        jax.grad(lambda i, g, f=fn: jnp.sum(w * f(i, g)), argnums=(0, 1))(image, grid)
+        for fn in (syn.grid_sample, _grid_sample_four_gathers)
+    ]
+    assert float(jnp.abs(grads[1][0]).max()) > 0 and float(jnp.abs(grads[1][1]).max()) > 0
+    for a, b in zip(grads[0], grads[1], strict=True):
+        np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-5)
+
+
+def test_materialize_is_the_exact_identity_and_so_is_its_gradient():
+    from jaxpix.layers import materialize
+
+    for shape in ((2, 8, 8, 3), (5, 3), (7,)):  # rows of 16 where the size allows, else not
+        x = jax.random.normal(jax.random.key(9), shape) * 1e3
+        y, vjp = jax.vjp(jax.jit(materialize), x)
+        assert y.shape == x.shape and bool(jnp.all(y == x))
+        g = jax.random.normal(jax.random.key(10), shape)
+        assert bool(jnp.all(vjp(g)[0] == g))
+
+
 def test_sampler_is_differentiable_in_flow_and_image():
     image = jax.random.uniform(jax.random.key(3), (8, 8, 3))
     flow = 0.1 * jax.random.normal(jax.random.key(4), (8, 8, 2))
