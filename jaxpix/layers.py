@@ -48,6 +48,21 @@ def _taps_conv(x, w, stride: int, pads):
     return out
 
 
+def _input_grad(g, w, pads):
+    """The input cotangent of a stride-1 cross-correlation: the same kind of correlation of
+    ``g`` with the kernel flipped and its in and out swapped, in HWIO, so it takes the same
+    fast path as a forward layer (XLA's own VJP runs it with the kernel as OIHW, a slow
+    CPU convolution: 30-60 ms per closed-loop frame's transposed layer at batch 64)."""
+    kh, kw = w.shape[:2]
+    (plo, phi), (qlo, qhi) = pads
+    back = ((kh - 1 - plo, kh - 1 - phi), (kw - 1 - qlo, kw - 1 - qhi))
+    return conv2d(g, jnp.swapaxes(w[::-1, ::-1], 2, 3), 1, back)
+
+
+def _kernel_grad(x, w, stride, pads, g):
+    return jax.vjp(lambda k: _xla_conv(x, k, stride, pads), w)[1](g)[0]
+
+
 @functools.partial(jax.custom_vjp, nondiff_argnums=(2, 3))
 def _small_conv(x, w, stride, pads):
     # each of the kh x kw x cin taps reads x: computed once, not once per tap
@@ -59,21 +74,44 @@ def _small_conv_fwd(x, w, stride, pads):
 
 
 def _small_conv_bwd(stride, pads, res, g):
-    # the same linear map, so its VJP is XLA's convolution VJP (the unrolled form's own
-    # backward pass is a hundred separate reductions, several times slower)
+    # the same linear map, so its VJP is a convolution VJP (the unrolled form's own backward
+    # pass is a hundred separate reductions, several times slower); XLA drops the kernel's
+    # cotangent where nothing asks for it (a gain tuned through a fixed network)
     x, w = res
+    if stride == 1:
+        return _input_grad(g, w, pads), _kernel_grad(x, w, stride, pads, g)
     return jax.vjp(lambda a, b: _xla_conv(a, b, stride, pads), x, w)[1](g)
 
 
 _small_conv.defvjp(_small_conv_fwd, _small_conv_bwd)
 
 
+@functools.partial(jax.custom_vjp, nondiff_argnums=(2,))
+def _conv_s1(x, w, pads):
+    return _xla_conv(x, w, 1, pads)
+
+
+def _conv_s1_fwd(x, w, pads):
+    return _conv_s1(x, w, pads), (x, w)
+
+
+def _conv_s1_bwd(pads, res, g):
+    x, w = res
+    return _input_grad(g, w, pads), _kernel_grad(x, w, 1, pads, g)
+
+
+_conv_s1.defvjp(_conv_s1_fwd, _conv_s1_bwd)
+
+
 def conv2d(x, w, stride: int, pads, fast: bool = True):
     """Cross-correlation, NHWC, weights (kh, kw, in, out), ``pads`` ((top, bottom), (left,
-    right)); with ``fast``, few channels take the fused multiply-add form."""
+    right)); with ``fast``, few channels take the fused multiply-add form, and stride-1
+    layers back-propagate through a forward-layout convolution (``_input_grad``)."""
     pads = tuple((int(a), int(b)) for a, b in pads)
     if fast and w.shape[2] * w.shape[3] <= SMALL_CONV:
         return _small_conv(x, w, stride, pads)
+    if fast and stride == 1:
+        return _conv_s1(x, w, pads)
     return _xla_conv(x, w, stride, pads)
 
 

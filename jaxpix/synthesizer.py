@@ -186,14 +186,40 @@ def grid_sample(image: Float[Array, "H W C"], grid: Float[Array, "H2 W2 2"]):
     row = (jnp.clip(y0, -1, h - 1) + 1).astype(jnp.int32)
     col = (jnp.clip(x0, -1, w - 1) + 1).astype(jnp.int32)
     corners = quad[row, col]  # (..., 4 C)
-    out = 0.0
-    for k, (dy, wy) in enumerate(((0, 1.0 - fy), (1, fy))):
-        for m, (dx, wx) in enumerate(((0, 1.0 - fx), (1, fx))):
+    weights = []
+    for dy, wy in ((0, 1.0 - fy), (1, fy)):
+        for dx, wx in ((0, 1.0 - fx), (1, fx)):
             xi, yi = x0 + dx, y0 + dy
             inside = (xi >= 0) & (xi <= w - 1) & (yi >= 0) & (yi <= h - 1)
-            i = (2 * k + m) * c
-            out = out + jnp.where(inside, wx * wy, 0.0)[..., None] * corners[..., i : i + c]
-    return out
+            weights.append(jnp.where(inside, wx * wy, 0.0))
+    return _bilinear(jnp.stack(weights), corners)
+
+
+@jax.custom_vjp
+def _bilinear(weights, corners):
+    """sum_k weights[k] * corners[..., k C : (k + 1) C]: the four corners' mix, (..., C)."""
+    c = corners.shape[-1] // 4
+    return sum(weights[k][..., None] * corners[..., k * c : (k + 1) * c] for k in range(4))
+
+
+def _bilinear_fwd(weights, corners):
+    return _bilinear(weights, corners), (weights, corners)
+
+
+def _bilinear_bwd(res, g):
+    # Written out, channel by channel: automatic differentiation turns the weights'
+    # broadcast over the channels into reductions over 3 values, which XLA's CPU backend
+    # runs slowly, and the corner slices into a dozen pads (2-3x this backward's time).
+    weights, corners = res
+    c = g.shape[-1]
+    g_w = jnp.stack(
+        [sum(g[..., ch] * corners[..., k * c + ch] for ch in range(c)) for k in range(4)]
+    )
+    g_corners = jnp.concatenate([weights[k][..., None] * g for k in range(4)], axis=-1)
+    return g_w, g_corners
+
+
+_bilinear.defvjp(_bilinear_fwd, _bilinear_bwd)
 
 
 def identity_grid(
