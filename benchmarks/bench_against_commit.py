@@ -1,0 +1,125 @@
+"""The closed loop against an earlier commit's renderer and synthesizer, in one process.
+
+Reads ``jaxpix/renderer.py``, ``jaxpix/layers.py`` and ``jaxpix/synthesizer.py`` at ``REV``
+(``git show``), imports them beside the working tree's, and times the vmapped learned loop
+(render, two synthesizer passes, generalized error, ODE) and the oracle loop (render and two
+car draws) with each, alternately. Prints ms per trajectory frame, the ratio REV / now and
+the largest spacing difference between the two (the same loop to float32 rounding).
+
+    python benchmarks/bench_against_commit.py REV [--batch 64] [--frames 50] [--repeats 7]
+
+Needs a git checkout; the rest of the package (dynamics, control, loop) is the working tree's.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+
+import jaxpix as jp
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _module(name: str, path: Path):
+    spec = importlib.util.spec_from_file_location(name, path)
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules[name] = mod
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def load_commit(rev: str, into: Path):
+    """The renderer and synthesizer modules as they were at ``rev``."""
+
+    def show(path: str) -> str:
+        return subprocess.run(["git", "show", f"{rev}:{path}"], cwd=ROOT, check=True,
+                              capture_output=True, text=True).stdout  # fmt: skip
+
+    (into / "rev_layers.py").write_text(show("jaxpix/layers.py"))
+    synth = show("jaxpix/synthesizer.py").replace("from jaxpix.layers import", "from rev_layers import")
+    (into / "rev_synthesizer.py").write_text(synth)
+    (into / "rev_renderer.py").write_text(show("jaxpix/renderer.py"))
+    sys.path.insert(0, str(into))
+    _module("rev_layers", into / "rev_layers.py")
+    return _module("rev_renderer", into / "rev_renderer.py"), _module(
+        "rev_synthesizer", into / "rev_synthesizer.py"
+    )
+
+
+def references(renderer):
+    """A learned and an oracle reference that render with ``renderer``."""
+
+    @struct.dataclass
+    class Learned(jp.LearnedReference):
+        def observe(self, scene, spacing, sbar, position):
+            bg = renderer.render_background(scene.camera, scene.street, position)
+            y, _ = renderer.draw_leader(scene.camera, scene.leader, spacing, bg)
+            return y, self.synth(y, sbar), self._y0(y, lambda: bg)
+
+    @struct.dataclass
+    class Oracle(jp.OracleReference):
+        def observe(self, scene, spacing, sbar, position):
+            y0 = renderer.render_background(scene.camera, scene.street, position)
+            y, _ = renderer.draw_leader(scene.camera, scene.leader, spacing, y0)
+            ybar, _ = renderer.draw_leader(scene.camera, scene.leader, sbar, y0)
+            return y, ybar, y0
+
+    return Learned, Oracle
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("rev", help="the git revision to compare against, e.g. HEAD~3")
+    ap.add_argument("--batch", type=int, default=64)
+    ap.add_argument("--frames", type=int, default=50)
+    ap.add_argument("--repeats", type=int, default=7)
+    args = ap.parse_args()
+    with tempfile.TemporaryDirectory() as tmp:
+        rev_renderer, rev_synth = load_commit(args.rev, Path(tmp))
+        synth = jp.load_synthesizer()
+        old_synth = rev_synth.Synthesizer(synth.config, synth.params)
+        Learned, Oracle = references(rev_renderer)
+        cam = jp.Camera(width=synth.config.size, height=synth.config.size)
+        scene = jp.Scene(cam, jp.get_street("downtown"), jp.get_leader("red"))
+        dyn = jp.CarFollowing(sbar=10.0, feedforward=True)
+        ctrl = jp.PixelController(jp.PAPER_GAIN, "generalized")
+        sim = jp.SimConfig(duration=args.frames / 10.0, fps=10.0)
+        n, v = args.batch, float(dyn.vbar)
+        x0s = jp.InitialState(np.linspace(6.0, 16.0, n), v, v + np.linspace(-2.0, 2.0, n)[::-1],
+                              np.linspace(0, 200, n)).broadcast()  # fmt: skip
+        print(f"closed loop, {cam.width}x{cam.height}, batch {n}, {sim.n_frames} frames, "
+              f"{jax.devices()[0].platform}; {args.rev} against the working tree, median of "
+              f"{args.repeats} alternated calls")  # fmt: skip
+        print(f"| loop | {args.rev} | now | {args.rev} / now | max spacing difference |")
+        print("|---|---|---|---|---|")
+        cases = {"learned": (Learned(old_synth), jp.LearnedReference(synth)),
+                 "oracle": (Oracle(), jp.OracleReference())}  # fmt: skip
+        for name, refs in cases.items():
+            fs = [jax.jit(jax.vmap(lambda x, r=r: jp.simulate(scene, dyn, ctrl, x, reference=r,
+                                                              config=sim)))
+                  for r in refs]  # fmt: skip
+            a, b = (f(x0s) for f in fs)  # also compiles both
+            diff = float(jnp.max(jnp.abs(a.spacing - b.spacing)))
+            times = [[], []]
+            for _ in range(args.repeats):
+                for i, f in enumerate(fs):
+                    t0 = time.perf_counter()
+                    jax.block_until_ready(f(x0s))
+                    times[i].append(time.perf_counter() - t0)
+            old, new = (float(np.median(t)) / (n * sim.n_frames) * 1e3 for t in times)
+            print(f"| {name} | {old:.3f} ms | {new:.3f} ms | {old / new:.2f} | {diff:.1e} m |")
+
+
+if __name__ == "__main__":
+    main()
