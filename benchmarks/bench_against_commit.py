@@ -47,8 +47,8 @@ def load_commit(rev: str, into: Path):
                               capture_output=True, text=True).stdout  # fmt: skip
 
     (into / "rev_layers.py").write_text(show("jaxpix/layers.py"))
-    synth = show("jaxpix/synthesizer.py").replace("from jaxpix.layers import", "from rev_layers import")
-    (into / "rev_synthesizer.py").write_text(synth)
+    synth = show("jaxpix/synthesizer.py")
+    (into / "rev_synthesizer.py").write_text(synth.replace("from jaxpix.layers", "from rev_layers"))
     (into / "rev_renderer.py").write_text(show("jaxpix/renderer.py"))
     sys.path.insert(0, str(into))
     _module("rev_layers", into / "rev_layers.py")
