@@ -213,6 +213,15 @@ def bench_frame(p: Problem, cfg: BenchSettings) -> tuple[list[dict], dict]:
     inits = p.inits(b)
     whole = lambda: jax.block_until_ready(loop(inits))  # noqa: E731
     whole()
+    # The oracle loop renders the frame and draws the car twice more, with no network: its
+    # whole frame bounds what the render costs inside the learned loop, where XLA fuses it
+    # into its consumers (timed alone, a render also writes its images out).
+    oracle = jax.jit(jax.vmap(lambda x: jp.simulate(scene, dyn, p.ctrl, x,
+                                                    reference=jp.OracleReference(),
+                                                    config=p.sim)))  # fmt: skip
+    oracle_whole = lambda: jax.block_until_ready(oracle(inits))  # noqa: E731
+    oracle_whole()
+    t_oracle, t_learned = _alternate(oracle_whole, whole, cfg.repeats)
     times = {k: 0.0 for k in parts}
     t_whole = []
     for f in parts.values():
@@ -255,8 +264,16 @@ def bench_frame(p: Problem, cfg: BenchSettings) -> tuple[list[dict], dict]:
             t_render,
             "a closed-loop frame (vmapped)",
             frame,
-            0.25,  # issue 15's target (an earlier issue's 10 % is out of reach on 2 cores)
+            None,  # an upper bound at best: alone, the render is not fused into the loop
             fps=1.0 / t_render,
+        ),  # fmt: skip
+        _row(
+            f"render inside the loop, at most: the oracle loop's frame, vmapped batch {b}",
+            t_oracle / (b * n),
+            "a closed-loop frame (vmapped)",
+            t_learned / (b * n),
+            0.25,  # issue 15's target (an earlier issue's 10 % is out of reach on 2 cores)
+            oracle_fps=b * n / t_oracle,
         ),  # fmt: skip
     ]
     return rows, profile

@@ -14,7 +14,13 @@ def test_bench_quick_writes_the_table(tmp_path, capsys):
     assert cli.main(["bench", "--quick", "-o", str(tmp_path)]) == 0
     report = json.loads((tmp_path / "bench.json").read_text())
     rows = {c["comparison"]: c for c in report["comparisons"]}
-    for key in ("renderer share", "per-trajectory Python loop", "gradient vs forward", "sweep"):
+    for key in (
+        "renderer share",
+        "render inside the loop",
+        "per-trajectory Python loop",
+        "gradient vs forward",
+        "sweep",
+    ):
         assert any(key in name for name in rows), key
     timed = [c for c in rows.values() if "skipped" not in c]
     assert all(math.isfinite(c["ratio"]) and c["ratio"] > 0 and c["peer"] for c in timed)
