@@ -48,7 +48,7 @@ def _taps_conv(x, w, stride: int, pads):
     return out
 
 
-def _input_grad(g, w, pads):
+def _input_grad(x, g, w, pads):
     """The input cotangent of a stride-1 cross-correlation: the same kind of correlation of
     ``g`` with the kernel flipped and its in and out swapped, in HWIO, so it takes the same
     fast path as a forward layer (XLA's own VJP runs it with the kernel as OIHW, a slow
@@ -56,6 +56,8 @@ def _input_grad(g, w, pads):
     kh, kw = w.shape[:2]
     (plo, phi), (qlo, qhi) = pads
     back = ((kh - 1 - plo, kh - 1 - phi), (kw - 1 - qlo, kw - 1 - qhi))
+    if min(min(p) for p in back) < 0:  # padded wider than the kernel: XLA's own VJP
+        return jax.vjp(lambda a: _xla_conv(a, w, 1, pads), x)[1](g)[0]
     return conv2d(g, jnp.swapaxes(w[::-1, ::-1], 2, 3), 1, back)
 
 
@@ -79,7 +81,7 @@ def _small_conv_bwd(stride, pads, res, g):
     # cotangent where nothing asks for it (a gain tuned through a fixed network)
     x, w = res
     if stride == 1:
-        return _input_grad(g, w, pads), _kernel_grad(x, w, stride, pads, g)
+        return _input_grad(x, g, w, pads), _kernel_grad(x, w, stride, pads, g)
     return jax.vjp(lambda a, b: _xla_conv(a, b, stride, pads), x, w)[1](g)
 
 
@@ -97,7 +99,7 @@ def _conv_s1_fwd(x, w, pads):
 
 def _conv_s1_bwd(pads, res, g):
     x, w = res
-    return _input_grad(g, w, pads), _kernel_grad(x, w, 1, pads, g)
+    return _input_grad(x, g, w, pads), _kernel_grad(x, w, 1, pads, g)
 
 
 _conv_s1.defvjp(_conv_s1_fwd, _conv_s1_bwd)
@@ -229,12 +231,17 @@ def first_deconv_dense(x, w, b):
 
 
 def materialize(x):
-    """``x`` itself, computed once into memory: an identity product over its last axis (exact:
-    each value times 1 plus zeros). XLA's CPU fusion copies an elementwise producer into each
-    consumer, and the synthesizer reads its input image about forty times (the sampler's
-    gathers, the first layer's shifted taps): inside the closed loop every read recomputed
-    the camera image from the background and the car's coverage, 0.6 ms of a 1.7 ms frame.
-    XLA does not fuse through a product, and its CPU pipeline drops optimization barriers."""
+    """``x`` itself, computed once into memory: an identity matrix product over rows of 16 of
+    its flattened values (or its last axis), so each finite value comes back exactly (times 1,
+    plus zeros; -0.0 comes back as 0.0, and an inf or a NaN makes its whole row NaN).
+
+    XLA's CPU fusion copies an elementwise producer into each consumer, and the synthesizer
+    reads its input image about forty times (the sampler's gathers, the first layer's
+    shifted taps): inside the closed loop every read recomputed the camera image from the
+    background and the car's coverage, 0.6 ms of a 1.7 ms frame. XLA does not fuse through
+    a product, and its CPU pipeline drops optimization barriers."""
+    if x.ndim == 0:
+        return x
     # rows of 16 values where the size allows: XLA's CPU product is slow on 3-wide rows
     k = 16 if x.size % 16 == 0 else x.shape[-1]
     eye = jnp.eye(k, dtype=x.dtype)

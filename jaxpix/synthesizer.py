@@ -14,11 +14,14 @@ XLA-friendly forms of the same linear maps (tests check them against the plain f
   output phase, interleaved ("sub-pixel"): XLA's CPU ConvTranspose is several times slower;
 * at 16 x 16 and above, the four phases are one 3 x 3 convolution with 4x the channels;
 * a convolution with very few channels (the full-resolution first and last layers) is a sum
-  of shifted multiply-adds that XLA fuses, with XLA's convolution VJP as its backward pass;
+  of shifted multiply-adds that XLA fuses, its input computed once (``layers.materialize``);
+* a stride-1 convolution back-propagates to its input through a forward-layout convolution
+  with the flipped kernel (XLA's own VJP is a slow CPU convolution layout);
 * the encoder's last layer (a 4 x 4 kernel over a zero-padded 2 x 2 map) and the decoder's
   first (1 x 1 -> 2 x 2) touch only four kernel taps: dense matrix products.
-The few-channel and stride-2 forms carry custom VJPs, so the fast network supports reverse
-mode (grad, vjp) but not forward mode (jvp, jacfwd): use ``FlowNet(fast=False)`` for that.
+These forms, and the sampler's corner mix, carry custom VJPs, so the fast network and
+``grid_sample`` support reverse mode (grad, vjp) but not forward mode (jvp, jacfwd); the
+network has a plain form for that, ``FlowNet(fast=False)``.
 Kernels use PyTorch's layouts and semantics (weights ``(kh, kw, in, out)`` here), so the
 authors' weights map one to one.
 """
@@ -169,7 +172,7 @@ def grid_sample(image: Float[Array, "H W C"], grid: Float[Array, "H2 W2 2"]):
     """Bilinear sampling with PyTorch's ``grid_sample(align_corners=False,
     padding_mode='zeros')`` semantics: ``grid[..., 0]`` is x (columns) and ``grid[..., 1]`` is
     y (rows), both in [-1, 1] across the image's outer pixel edges; samples outside read 0.
-    Differentiable with respect to the image and the grid.
+    Differentiable (reverse mode) with respect to the image and the grid.
 
     Each sample reads its 2 x 2 neighbourhood in one gather, from the image zero-padded by a
     pixel and packed so that entry (i, j) holds pixels (i-1..i, j-1..j): a quarter of the

@@ -1,8 +1,11 @@
-"""The renderer's background in its plain, channel-last form: the reference that the
-channel-first implementation in ``jaxpix.renderer`` must equal (outputs and gradients).
+"""The renderer's background in its plain form: the reference that ``jaxpix.renderer`` must
+equal (outputs and gradients).
 
-A copy of the functions whose colour arithmetic ``jaxpix.renderer`` moved to (3, H, W)
-planes; the geometry and the box-filter primitives are shared.
+A copy of the functions that ``jaxpix.renderer`` rewrote for speed: channel-last colour
+arithmetic (the renderer uses (3, H, W) planes), full (H, W) pixel grids (the renderer keeps
+per-row and per-column quantities in their own shapes), facade blocks gathered from a
+cumulative table (the renderer sums each block's share), lane lines and furniture as einsums.
+The geometry and the box-filter primitives are shared.
 """
 
 import jax

@@ -290,6 +290,30 @@ def test_bad_input_is_one_line_error(street, call, match):
     assert "\n" not in str(info.value)
 
 
+def _blocks_of(fast_blocks):
+    """The fast ``_blocks`` under the reference's signature (an integer side per pixel)."""
+    return lambda z, w, offset, length, table, side: fast_blocks(
+        z, w, offset, length, table, side == 0
+    )
+
+
+def test_summed_facade_blocks_equal_the_gathered_ones_to_their_rounding():
+    import reference_renderer as plain
+
+    rng = np.random.default_rng(4)
+    table = jnp.asarray(rng.uniform(0, 1, (2, scene.N_BLOCKS, 4)), jnp.float32)
+    length, offset = 11.0, 2.5
+    z = jnp.asarray(rng.uniform(-500, 3000, 2000), jnp.float32)
+    w = jnp.asarray(10.0 ** rng.uniform(-2, 2, 2000), jnp.float32)
+    side = jnp.asarray(rng.integers(0, 2, 2000))
+    got = renderer._blocks(z, w, offset, length, table, side == 0)
+    want = plain._blocks(z, w, offset, length, table, side)
+    # each form rounds the integral of the table (values <= 1) at |z| / length blocks, about
+    # 300 here, to float32, and the difference is divided by the footprint w / length
+    scale = 300 * np.finfo(np.float32).eps * length / np.asarray(w)
+    assert np.all(np.abs(np.asarray(got) - np.asarray(want)) <= 8 * scale + 1e-6)
+
+
 def test_channel_first_background_equals_its_plain_channel_last_reference():
     """For speed (issue 15) the background's colour arithmetic runs on (3, H, W) planes,
     quantities that depend on the row or the column alone keep that shape (the ground's
@@ -302,9 +326,18 @@ def test_channel_first_background_equals_its_plain_channel_last_reference():
     positions = jnp.asarray([0.0, 77.7, 431.2])
     fast = jax.jit(jax.vmap(lambda s, p: renderer.render_background(CAM, s, p)))
     slow = jax.jit(jax.vmap(lambda s, p: plain.render_background(CAM, s, p)))
-    # 1e-4 (1/40 of a grey level): the fast form sums each facade block's share where the
-    # reference gathers from a cumulative table, and the box filter divides both roundings by
-    # the pixel's footprint (a few centimetres near the camera)
+    # With the reference's facade blocks the rest is the same arithmetic, to float32 rounding,
+    # level and pitched; the two block forms are compared on their own below.
+    pitched = jp.Camera(width=48, height=40, pitch_deg=7.0)
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(plain, "_blocks", _blocks_of(renderer._blocks))
+        for cam in (CAM, pitched):
+            got = jax.vmap(lambda s, p, c=cam: renderer.render_background(c, s, p))
+            want = jax.vmap(lambda s, p, c=cam: plain.render_background(c, s, p))
+            np.testing.assert_allclose(got(streets, positions), want(streets, positions),
+                                       atol=2e-6)  # fmt: skip
+    # and with its own: 1e-4 (1/40 of a grey level), the two roundings of a block's share
+    # divided by the pixel's footprint
     np.testing.assert_allclose(fast(streets, positions), slow(streets, positions), atol=1e-4)
     w = jax.random.uniform(jax.random.key(0), (40, 48, 3))
 

@@ -68,6 +68,24 @@ def test_few_channel_conv_equals_xla_conv_with_its_gradient():
         )
 
 
+def test_stride_one_conv_backward_equals_xla_vjp():
+    """The forward-layout input gradient (``layers._input_grad``) for wide layers and for few
+    channels, square and oblong kernels, the pads the network uses and wider ones (which
+    fall back to XLA's VJP)."""
+    rng = np.random.default_rng(5)
+    cases = [((3, 3), 5, 8, ((1, 1), (1, 1))),  # the phase-stacked transposed layers
+             ((2, 2), 6, 4, ((1, 0), (0, 1))),  # a sub-pixel phase
+             ((3, 2), 3, 7, ((2, 0), (1, 1))),  # oblong
+             ((2, 3), 2, 3, ((0, 1), (2, 2))),  # few channels, a pad wider than the kernel
+             ((3, 3), 4, 2, ((1, 1), (1, 1)))]  # the head's shape  # fmt: skip
+    for (kh, kw), cin, cout, pads in cases:
+        x = jnp.asarray(rng.normal(size=(2, 9, 8, cin)), jnp.float32)
+        w = jnp.asarray(rng.normal(size=(kh, kw, cin, cout)), jnp.float32)
+        _same_value_and_gradient(
+            lambda a, k, fast, p=pads: layers.conv2d(a, k, 1, p, fast), x, w, 1e-4
+        )
+
+
 def test_strided_conv_gradient_through_the_fast_transpose():
     rng = np.random.default_rng(3)
     for h in (4, 16, 32):  # the sub-pixel and the phase-stacked backward forms
