@@ -291,9 +291,10 @@ def test_bad_input_is_one_line_error(street, call, match):
 
 
 def _blocks_of(fast_blocks):
-    """The fast ``_blocks`` under the reference's signature (an integer side per pixel)."""
-    return lambda z, w, offset, length, table, side: fast_blocks(
-        z, w, offset, length, table, side == 0
+    """The fast ``_blocks`` under the reference's conventions (an integer side per pixel,
+    channels last)."""
+    return lambda z, w, offset, length, table, side: jnp.moveaxis(
+        fast_blocks(z, w, offset, length, table, side == 0), 0, -1
     )
 
 
@@ -306,11 +307,11 @@ def test_summed_facade_blocks_equal_the_gathered_ones_to_their_rounding():
     z = jnp.asarray(rng.uniform(-500, 3000, 2000), jnp.float32)
     w = jnp.asarray(10.0 ** rng.uniform(-2, 2, 2000), jnp.float32)
     side = jnp.asarray(rng.integers(0, 2, 2000))
-    got = renderer._blocks(z, w, offset, length, table, side == 0)
+    got = renderer._blocks(z, w, offset, length, table, side == 0).T
     want = plain._blocks(z, w, offset, length, table, side)
     # each form rounds the integral of the table (values <= 1) at |z| / length blocks, about
     # 300 here, to float32, and the difference is divided by the footprint w / length
-    scale = 300 * np.finfo(np.float32).eps * length / np.asarray(w)
+    scale = 300 * np.finfo(np.float32).eps * length / np.asarray(w)[:, None]
     assert np.all(np.abs(np.asarray(got) - np.asarray(want)) <= 8 * scale + 1e-6)
 
 
