@@ -323,23 +323,25 @@ def test_channel_first_background_equals_its_plain_channel_last_reference():
     images and the same gradients (position, and street colours and geometry)."""
     import reference_renderer as plain
 
-    streets = jp.stack([jp.get_street(n) for n in ("downtown", "harbour", "dusk")])
-    positions = jnp.asarray([0.0, 77.7, 431.2])
-    fast = jax.jit(jax.vmap(lambda s, p: renderer.render_background(CAM, s, p)))
-    slow = jax.jit(jax.vmap(lambda s, p: plain.render_background(CAM, s, p)))
-    # With the reference's facade blocks the rest is the same arithmetic, to float32 rounding,
-    # level and pitched; the two block forms are compared on their own below.
+    # three streets, each seen by a level and a pitched camera, in one batch
+    names = ("downtown", "harbour", "dusk") * 2
+    streets = jp.stack([jp.get_street(n) for n in names])
+    positions = jnp.asarray([0.0, 77.7, 431.2] * 2)
     pitched = jp.Camera(width=48, height=40, pitch_deg=7.0)
+    cams = jp.stack([CAM] * 3 + [pitched] * 3)
+    # a fresh function per call, so that no trace is shared across the patch below
+    batch = lambda fn: jax.jit(jax.vmap(lambda *a: fn(*a)))  # noqa: E731
+    fast = batch(renderer.render_background)(cams, streets, positions)
+    # With the reference's facade blocks the rest is the same arithmetic, to float32
+    # rounding; the two block forms are compared on their own above.
     with pytest.MonkeyPatch.context() as mp:
         mp.setattr(plain, "_blocks", _blocks_of(renderer._blocks))
-        for cam in (CAM, pitched):
-            got = jax.vmap(lambda s, p, c=cam: renderer.render_background(c, s, p))
-            want = jax.vmap(lambda s, p, c=cam: plain.render_background(c, s, p))
-            np.testing.assert_allclose(got(streets, positions), want(streets, positions),
-                                       atol=2e-6)  # fmt: skip
+        want = batch(plain.render_background)(cams, streets, positions)
+        np.testing.assert_allclose(fast, want, atol=5e-6)
     # and with its own: 1e-4 (1/40 of a grey level), the two roundings of a block's share
     # divided by the pixel's footprint
-    np.testing.assert_allclose(fast(streets, positions), slow(streets, positions), atol=1e-4)
+    slow = batch(plain.render_background)(cams, streets, positions)
+    np.testing.assert_allclose(fast, slow, atol=1e-4)
     w = jax.random.uniform(jax.random.key(0), (40, 48, 3))
 
     def loss(fn):

@@ -177,7 +177,7 @@ def test_packed_sampler_equals_four_gathers_in_values_and_gradients():
     )
     w = jax.random.normal(jax.random.key(8), (9, 11, 3))
     grads = [
-        jax.grad(lambda i, g, f=fn: jnp.sum(w * f(i, g)), argnums=(0, 1))(image, grid)
+        jax.jit(jax.grad(lambda i, g, f=fn: jnp.sum(w * f(i, g)), argnums=(0, 1)))(image, grid)
         for fn in (syn.grid_sample, _grid_sample_four_gathers)
     ]
     assert float(jnp.abs(grads[1][0]).max()) > 0 and float(jnp.abs(grads[1][1]).max()) > 0
