@@ -294,6 +294,7 @@ def test_simulate_with_a_braking_leader_on_the_seed_plant(tmp_path):
     assert summary["settings"]["leader_profile"] == "brake:0.2:4"
 
 
+@pytest.mark.slow  # two rounds of two subprocesses, 50 s: CI runs it (-m slow)
 def test_concurrent_simulate_runs_into_one_directory_leave_one_whole_run(tmp_path):
     """Two runs into the same -o, differing only in --v1: the directory ends with the summary
     and the trajectory of one run, never one file from each (issue 16 saw a mix in 1 of 5)."""
