@@ -43,8 +43,13 @@ def load_commit(rev: str, into: Path):
     """The renderer and synthesizer modules as they were at ``rev``."""
 
     def show(path: str) -> str:
-        return subprocess.run(["git", "show", f"{rev}:{path}"], cwd=ROOT, check=True,
-                              capture_output=True, text=True).stdout  # fmt: skip
+        done = subprocess.run(["git", "show", f"{rev}:{path}"], cwd=ROOT, capture_output=True,
+                              text=True)  # fmt: skip
+        if done.returncode:
+            print(f"error: no {path} at revision {rev!r} in {ROOT}: give a commit of this "
+                  "repository, e.g. HEAD~3", file=sys.stderr)  # fmt: skip
+            raise SystemExit(2)
+        return done.stdout
 
     (into / "rev_layers.py").write_text(show("jaxpix/layers.py"))
     synth = show("jaxpix/synthesizer.py")

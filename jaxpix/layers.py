@@ -61,8 +61,14 @@ def _input_grad(x, g, w, pads):
     return conv2d(g, jnp.swapaxes(w[::-1, ::-1], 2, 3), 1, back)
 
 
-def _kernel_grad(x, w, stride, pads, g):
-    return jax.vjp(lambda k: _xla_conv(x, k, stride, pads), w)[1](g)[0]
+def _conv_vjp(x, w, stride, pads, g):
+    """Both cotangents of ``_xla_conv(x, w, stride, pads)``: at stride 1 the input's through
+    ``_input_grad``, else XLA's; the kernel's is XLA's (and dropped by XLA where nothing asks
+    for it, as for a gain tuned through a fixed network)."""
+    if stride != 1:
+        return jax.vjp(lambda a, b: _xla_conv(a, b, stride, pads), x, w)[1](g)
+    gw = jax.vjp(lambda k: _xla_conv(x, k, 1, pads), w)[1](g)[0]
+    return _input_grad(x, g, w, pads), gw
 
 
 @functools.partial(jax.custom_vjp, nondiff_argnums=(2, 3))
@@ -77,12 +83,8 @@ def _small_conv_fwd(x, w, stride, pads):
 
 def _small_conv_bwd(stride, pads, res, g):
     # the same linear map, so its VJP is a convolution VJP (the unrolled form's own backward
-    # pass is a hundred separate reductions, several times slower); XLA drops the kernel's
-    # cotangent where nothing asks for it (a gain tuned through a fixed network)
-    x, w = res
-    if stride == 1:
-        return _input_grad(x, g, w, pads), _kernel_grad(x, w, stride, pads, g)
-    return jax.vjp(lambda a, b: _xla_conv(a, b, stride, pads), x, w)[1](g)
+    # pass is a hundred separate reductions, several times slower)
+    return _conv_vjp(*res, stride, pads, g)
 
 
 _small_conv.defvjp(_small_conv_fwd, _small_conv_bwd)
@@ -98,8 +100,7 @@ def _conv_s1_fwd(x, w, pads):
 
 
 def _conv_s1_bwd(pads, res, g):
-    x, w = res
-    return _input_grad(x, g, w, pads), _kernel_grad(x, w, 1, pads, g)
+    return _conv_vjp(*res, 1, pads, g)
 
 
 _conv_s1.defvjp(_conv_s1_fwd, _conv_s1_bwd)
