@@ -101,9 +101,9 @@ def evaluate_row(name: str, checkpoint, out: Path, oracle: dict, *, quick=False,
         "max_du_saturated_heldout_N": worst(held, "max_du_saturated_N"),
         "rms_du_heldout_N": float(np.sqrt(np.mean([r["rms_du_N"] ** 2 for r in held]))),
         "eq_ff_worst_heldout": worst(held, "eq_ff_rel_error"),
-        "eq_noff_worst_heldout": worst(held, "eq_noff_rel_error"),
+        "eq_noff_worst_heldout": openloop.worst_noff(held),
         "eq_ff_worst_heldout_colour": worst(held_col, "eq_ff_rel_error"),
-        "eq_noff_worst_heldout_colour": worst(held_col, "eq_noff_rel_error"),
+        "eq_noff_worst_heldout_colour": openloop.worst_noff(held_col),
         "wrong_sign_cases": sum(
             not r["sign_ok_where_oracle"] for r in control["rows"] if r["kind"] == "generalized"
         ),

@@ -259,9 +259,22 @@ def control_cases(quick: bool = False) -> list[Case]:
     return [Case(c["street"], c["colour"], c["position"], c["split"]) for c in default_cases(quick)]
 
 
+def worst_noff(rows: list[dict]) -> float:
+    """The worst no-feedforward equilibrium error over the cases where the oracle has one (a
+    learned curve without it counts as infinitely wrong); NaN where no case's oracle has
+    one: the target is then undefined, the exact pixel force never reaching the cruise force
+    over the grid, not missed."""
+    has = [r for r in rows if r["eq_noff_oracle_m"] is not None]
+    if not has:
+        return float("nan")
+    return float(max(np.inf if r["eq_noff_rel_error"] is None else r["eq_noff_rel_error"]
+                     for r in has))  # fmt: skip
+
+
 def summarize_control(rows: list[dict]) -> list[dict]:
     """Per (split, s̄, kind): the worst case of each metric (a missing root counts as
-    infinitely wrong) and whether the sign is right in every case."""
+    infinitely wrong; for the no-feedforward equilibrium, only where the oracle has one) and
+    whether the sign is right in every case."""
     out = []
     for split in dict.fromkeys(r["split"] for r in rows):
         for kind in KINDS:
@@ -277,7 +290,14 @@ def summarize_control(rows: list[dict]) -> list[dict]:
                     "max_du_saturated_N": worst("max_du_saturated_N"),
                     "rms_du_N": float(np.sqrt(np.mean([r["rms_du_N"] ** 2 for r in sel]))),
                     "worst_eq_ff_rel": worst("eq_ff_rel_error"),
-                    "worst_eq_noff_rel": worst("eq_noff_rel_error"),
+                    "worst_eq_noff_rel": worst_noff(sel),
+                    "noff_oracle_roots": sum(r["eq_noff_oracle_m"] is not None for r in sel),
+                    "min_noff_tolerance_N": min((r["noff_tolerance_N"] for r in sel
+                                                 if r["noff_tolerance_N"] is not None),
+                                                default=float("nan")),
+                    "max_du_at_noff_N": max((r["du_at_noff_N"] for r in sel
+                                             if r["du_at_noff_N"] is not None),
+                                            default=float("nan")),
                     "sign_ok": all(r["sign_ok"] for r in sel),
                     "sign_ok_where_oracle": all(r["sign_ok_where_oracle"] for r in sel),
                     "oracle_sign_ok": all(r["oracle_sign_ok"] for r in sel),
@@ -297,11 +317,11 @@ def control_targets(rows: list[dict], eps2: float, eps2_today: float = 2342.0) -
         ("equilibrium with feedforward within 5 % of s̄, held-out streets",
          worst(held, "eq_ff_rel_error"), 0.05),
         ("equilibrium without feedforward within 5 % of the oracle's, held-out streets",
-         worst(held, "eq_noff_rel_error"), 0.05),
+         worst_noff(held), 0.05),
         ("equilibrium with feedforward within 10 % of s̄, held-out colours",
          worst(held_col, "eq_ff_rel_error"), 0.10),
         ("equilibrium without feedforward within 10 % of the oracle's, held-out colours",
-         worst(held_col, "eq_noff_rel_error"), 0.10),
+         worst_noff(held_col), 0.10),
         ("cases with a wrong-sign spacing (>= 1 m from s̄), all splits",
          float(sum(not r["sign_ok"] for r in gen)), 0.0),
         ("... of them where the oracle's own sign is right",
@@ -313,18 +333,25 @@ def control_targets(rows: list[dict], eps2: float, eps2_today: float = 2342.0) -
 
 
 def control_markdown(summary: list[dict], targets: list[dict]) -> str:
-    pct = lambda v: "no root" if not np.isfinite(v) else f"{100 * v:.1f} %"  # noqa: E731
+    def pct(v):
+        if np.isnan(v):
+            return "oracle: none"  # the target is undefined there, not missed
+        return "no root" if not np.isfinite(v) else f"{100 * v:.1f} %"
+
+    newtons = lambda v: "–" if np.isnan(v) else f"{v:.0f}"  # noqa: E731
     yes = lambda b: "yes" if b else "**no**"  # noqa: E731
     lines = [
         "| cases | error | s̄ (m) | max abs(u - u*) (N) | saturated | RMS (N) | eq. error with "
-        "ff, worst | without ff vs oracle, worst | sign right | where the oracle's is "
-        "| oracle's sign |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "ff, worst | without ff vs oracle, worst | oracle has one (cases) | 5 % of it in "
+        "force, smallest (N) | abs(u - u*) there, largest (N) | sign right | where the "
+        "oracle's is | oracle's sign |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     lines += [
         f"| {r['split']} ({r['cases']}) | {r['kind']} | {r['sbar_m']:g} | {r['max_du_N']:.0f} "
         f"| {r['max_du_saturated_N']:.0f} | {r['rms_du_N']:.0f} | {pct(r['worst_eq_ff_rel'])} "
-        f"| {pct(r['worst_eq_noff_rel'])} "
+        f"| {pct(r['worst_eq_noff_rel'])} | {r['noff_oracle_roots']} "
+        f"| {newtons(r['min_noff_tolerance_N'])} | {newtons(r['max_du_at_noff_N'])} "
         f"| {yes(r['sign_ok'])} | {yes(r['sign_ok_where_oracle'])} | {yes(r['oracle_sign_ok'])} |"
         for r in summary
     ]

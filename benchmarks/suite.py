@@ -10,6 +10,7 @@ after a warm-up that compiles), and reports the ratio jaxpix time / peer time:
   one frame at a time (jitted renderer, synthesizer and ODE step, a host round trip per
   frame: how the original implementation ran its controller);
 * a closed-loop gradient against the forward simulation, time and peak memory;
+* a step of ``jaxpix tune`` (loss and gradient) against its forward simulation;
 * sweep scaling: wall time for growing numbers of initial conditions;
 * a profile of one closed-loop frame: renderer, synthesizer, control, ODE step.
 
@@ -377,6 +378,32 @@ def bench_gradient(p: Problem, cfg: BenchSettings) -> list[dict]:
                  process_peak_rss_gb_after_gradient=_peak_rss_gb())]  # fmt: skip
 
 
+def bench_tuning_step(p: Problem, cfg: BenchSettings) -> list[dict]:
+    """One step of ``jaxpix tune`` (its defaults: a scalar gain, 8 episodes of 15 s at 10 fps,
+    the learned reference) against the forward simulation of the same episodes: the two
+    compiled functions ``tune`` itself calls."""
+    from jaxpix import tuning
+
+    n, sim = (2, p.sim) if cfg.quick else (8, jp.SimConfig(duration=15.0, fps=10.0))
+    eps = tuning.make_episodes(jp.TRAIN_STREETS, ("red", "blue"), (10.0, 20.0), n,
+                               jax.random.key(0), dyn=p.dyn)  # fmt: skip
+    gain = jp.initial_gain("scalar", p.camera)
+    scale = tuning.scales(gain)
+    theta = jax.tree_util.tree_map(lambda g, s: g / s, gain, scale)
+    cost, w = tuning.CostConfig(), jnp.ones(len(tuning.TERMS))
+    args = (theta, scale, p.camera, eps, p.ref, p.dyn)
+
+    def step():
+        jax.block_until_ready(tuning._loss_and_grad(*args, w, sim=sim, cost=cost))
+
+    def forward():
+        jax.block_until_ready(tuning._loss(*args, sim=sim, cost=cost))
+
+    t_f, t_g = _alternate(forward, step, cfg.repeats)
+    return [_row(f"tuning step vs its forward simulation, {n} episodes, {sim.n_frames} frames",
+                 t_g, "forward simulation", t_f, 5.0)]  # fmt: skip
+
+
 def bench_sweep(p: Problem, cfg: BenchSettings) -> tuple[list[dict], list[dict]]:
     rows = []
     chunk = min(64, min(cfg.sweep_sizes))  # every size runs the same calls: one compilation
@@ -445,6 +472,7 @@ def run_bench(out_dir=".", settings: BenchSettings | None = None, progress: bool
         ("renderer and frame profile", lambda: bench_frame(p, cfg)),
         ("vmapped vs Python loop", lambda: (bench_python_loop(p, cfg), None)),
         ("gradient vs forward", lambda: (bench_gradient(p, cfg), None)),
+        ("tuning step vs forward", lambda: (bench_tuning_step(p, cfg), None)),
         ("sweep scaling", lambda: bench_sweep(p, cfg)),
     ]
     comparisons, extras, stage_s = [], {}, {}

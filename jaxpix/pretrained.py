@@ -28,6 +28,7 @@ def _synth_config(meta: dict, directory) -> SynthConfig:
             width_mult=float(meta["width_mult"]),
             name=str(meta.get("name", "custom")),
             grid=meta.get("grid", SamplerGrid.PIXEL_CENTRES),
+            max_width=None if meta.get("max_width") is None else int(meta["max_width"]),
         )
     except (KeyError, TypeError, ValueError, JaxpixError):
         raise JaxpixError(

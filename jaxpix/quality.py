@@ -16,6 +16,11 @@ error, in one jitted, vmapped program per case. ``control_metrics`` reduces a cu
   state when the feedforward holds the cruise force); ``eq_noff_m``: without feedforward,
   where the pixel force alone holds cruise, -û = fbar2 = α2 v̄; both with the oracle's beside
   them (a pure pixel controller needs a standing error: the oracle's own ``eq_noff``);
+* ``noff_slope_N_per_m``: |du*/ds| at the oracle's ``eq_noff`` (None where it has none), and
+  ``noff_tolerance_N`` = slope x ``NOFF_TOLERANCE`` x eq_noff, the force error that moves the
+  no-feedforward equilibrium by that fraction (to first order): where the exact force curve
+  flattens near the cruise force, a small force error is a large spacing error;
+  ``du_at_noff_N``: |û - u*| there, the force error the learned reference makes;
 * ``sign_ok``: whether û pushes the right way, û (s - s̄) < 0 (follower force -û accelerates
   when too far), at every grid spacing at least ``margin`` m from s̄; ``wrong_sign_m``: the
   spacings where it does not. At 64 x 64 the exact generalized curve itself wiggles through
@@ -136,6 +141,13 @@ def control_curves(
     )
 
 
+NOFF_TOLERANCE = 0.05  # issue 13: within 5 % of the oracle's own equilibrium
+
+
+def _at(s, v, x: float) -> float:
+    return float(np.interp(x, s, v))
+
+
 def equilibria(s, u, sbar: float, fbar2: float, near_noff: float | None = None):
     """(with feedforward, without): the spacing nearest s̄ where u = 0, and the one nearest
     ``near_noff`` (default s̄) where -u = fbar2; None where the curve has no such root."""
@@ -184,6 +196,8 @@ def control_metrics(
                 bad = wrong_sign(curves.s, hat, sbar, margin)
                 bad_star = wrong_sign(curves.s, star, sbar, margin)
                 rel = lambda a, b: None if a is None or b is None else abs(a - b) / b  # noqa: E731
+                slope = None if o_noff is None else abs(_at(curves.s, np.gradient(star, curves.s),
+                                                            o_noff))  # fmt: skip
                 rows.append({
                     **dataclasses.asdict(case),
                     "sbar_m": float(sbar),
@@ -197,6 +211,9 @@ def control_metrics(
                     "eq_noff_oracle_m": o_noff,
                     "eq_ff_rel_error": rel(h_ff, float(sbar)),
                     "eq_noff_rel_error": rel(h_noff, o_noff),
+                    "noff_slope_N_per_m": slope,
+                    "noff_tolerance_N": None if o_noff is None else slope * NOFF_TOLERANCE * o_noff,
+                    "du_at_noff_N": None if o_noff is None else abs(_at(curves.s, du, o_noff)),
                     "sign_ok": bool(bad.size == 0),
                     "wrong_sign_m": [float(v) for v in bad[:20]],
                     "sign_ok_where_oracle": bool(np.setdiff1d(bad, bad_star).size == 0),

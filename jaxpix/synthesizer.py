@@ -35,6 +35,7 @@ import math
 import flax.linen as nn
 import jax
 import jax.numpy as jnp
+import numpy as np
 from flax import struct
 from jaxtyping import Array, Float
 
@@ -66,13 +67,16 @@ class SamplerGrid(enum.StrEnum):
 
 @dataclasses.dataclass(frozen=True)
 class SynthConfig:
-    """Static network settings: image ``size`` (a power of two, square), ``width_mult`` and
-    the sampler's identity ``grid``."""
+    """Static network settings: image ``size`` (a power of two, square), ``width_mult``, an
+    optional cap ``max_width`` on every layer's channels (the two layers next to the 1 x 1
+    bottleneck hold most parameters but little compute, so a cap widens the full-resolution
+    layers at a small cost in checkpoint size) and the sampler's identity ``grid``."""
 
     size: int = 64
     width_mult: float = 0.25
     name: str = "custom"
     grid: SamplerGrid = SamplerGrid.PIXEL_CENTRES
+    max_width: int | None = None
 
     def __post_init__(self):
         object.__setattr__(self, "grid", as_enum(SamplerGrid, self.grid, "sampler grid"))
@@ -80,13 +84,20 @@ class SynthConfig:
             raise JaxpixError(f"synthesizer size must be a power of two >= 4, got {self.size}")
         if not self.width_mult > 0:
             raise JaxpixError(f"width_mult must be > 0, got {self.width_mult}")
+        if self.max_width is not None and not (
+            isinstance(self.max_width, int) and self.max_width >= 2
+        ):
+            raise JaxpixError(f"max_width must be an integer >= 2 or None, got {self.max_width!r}")
 
     def to_meta(self) -> dict:
-        """The JSON description saved with a checkpoint. The grid is left out while it has its
-        default, so checkpoints written before the option existed still match on resume."""
+        """The JSON description saved with a checkpoint. The grid and the width cap are left out
+        while they have their defaults, so checkpoints written before the options existed still
+        match on resume."""
         meta = dataclasses.asdict(self)
         if self.grid is SamplerGrid.PIXEL_CENTRES:
             del meta["grid"]
+        if self.max_width is None:
+            del meta["max_width"]
         return meta
 
     @classmethod
@@ -98,8 +109,13 @@ class SynthConfig:
         return int(math.log2(self.size))
 
     def widths(self) -> list[int]:
-        """Encoder widths after the first conv and each stride-2 layer: 16, 32, ..."""
-        return [max(2, int(round(_BASE * 2**i * self.width_mult))) for i in range(self.depth + 1)]
+        """Encoder widths after the first conv and each stride-2 layer: 16, 32, ... times
+        ``width_mult``, at most ``max_width``."""
+        cap = self.max_width or math.inf
+        return [
+            max(2, min(cap, int(round(_BASE * 2**i * self.width_mult))))
+            for i in range(self.depth + 1)
+        ]
 
 
 # ---------------------------------------------------------------------------------------------
@@ -289,6 +305,45 @@ class Synthesizer:
                 f"{camera.width}x{camera.height}; use a {s}x{s} camera or another checkpoint"
             )
         return self
+
+
+def widen(synth: Synthesizer, config: SynthConfig, key) -> Synthesizer:
+    """``synth``'s network grown to ``config``'s widths (Net2WiderNet, Chen et al. 2016): each
+    new channel copies an old one, and the next layer's weights on the copies of a channel are
+    split between them at random, elementwise, summing to the old weight. The function is the
+    same (to float rounding), and the copies' outgoing weights differ, so training (Adam
+    included, which is blind to a gradient's scale) pulls the copies apart. Same size, grid
+    and depth; every width at least the old one."""
+    old = synth.config
+    if (config.size, config.grid) != (old.size, old.grid):
+        raise JaxpixError(
+            f"widen keeps the image size and grid ({old.size} px, {old.grid}); got "
+            f"{config.size} px, {config.grid}"
+        )
+    w_old, w_new = old.widths(), config.widths()
+    if any(n < o for o, n in zip(w_old, w_new, strict=True)):
+        raise JaxpixError(f"widen only grows widths: {w_old} -> {w_new}; give a wider config")
+    # parameter surgery done once, in NumPy: no compilation; the split drawn from ``key``
+    rng = np.random.default_rng(np.asarray(jax.random.key_data(key)).ravel().tolist())
+    params = {k: np.asarray(v) for k, v in synth.params["params"].items()}
+    depth = old.depth
+    # the layers in the order data flows, each with the width index of its output
+    chain = [(f"enc{i}", i) for i in range(depth + 1)]
+    chain += [(f"dec{i}", i) for i in reversed(range(depth))] + [("head", None)]
+    new, prev = {}, None  # prev: the channel map of the layer before (old index per new one)
+    for name, wi in chain:
+        w, b = params[f"{name}_w"], params[f"{name}_b"]
+        if prev is not None:
+            g = prev if name != f"dec{depth - 1}" else np.append(prev, w.shape[2] - 1)  # + s̄
+            r = rng.uniform(0.5, 1.5, w.shape[:2] + (len(g),) + w.shape[3:]).astype(w.dtype)
+            total = np.zeros_like(w)
+            np.add.at(total, (slice(None), slice(None), g), r)
+            w = w[:, :, g] * r / total[:, :, g]
+        if wi is not None:
+            prev = np.arange(w_new[wi]) % w_old[wi]
+            w, b = w[..., prev], b[prev]
+        new[f"{name}_w"], new[f"{name}_b"] = jnp.asarray(w), jnp.asarray(b)
+    return Synthesizer(config, {"params": new})
 
 
 _MOVED = {

@@ -19,6 +19,7 @@ def test_bench_quick_writes_the_table(tmp_path, capsys):
         "render inside the loop",
         "per-trajectory Python loop",
         "gradient vs forward",
+        "tuning step vs its forward",
         "sweep",
     ):
         assert any(key in name for name in rows), key

@@ -176,7 +176,24 @@ def test_oracle_against_itself_scores_zero():
         assert r["eq_noff_oracle_m"] == pytest.approx(12.0 + 800.0 / 80.0)
         assert r["eq_noff_rel_error"] == pytest.approx(0.0)
         assert r["sign_ok"] and r["oracle_sign_ok"] and r["sign_ok_where_oracle"]
+        # slope 80 N/m at 22 m: 5 % of it (1.1 m) is 88 N of force error
+        assert r["noff_slope_N_per_m"] == pytest.approx(80.0)
+        assert r["noff_tolerance_N"] == pytest.approx(88.0) and r["du_at_noff_N"] == 0
     assert epsilon2(curves, "generalized") == 0.0
+    # a learned force off by exactly that tolerance moves the equilibrium by 5 %
+    off = dataclasses.replace(curves, hat={k: v - 88.0 for k, v in curves.star.items()})
+    (r, _) = control_metrics(off, dynamics=dyn)
+    assert r["eq_noff_rel_error"] == pytest.approx(0.05) and r["du_at_noff_N"] == pytest.approx(88)
+    # where the exact force never reaches the cruise force, the target is undefined, not missed
+    from jaxpix.analysis.openloop import summarize_control, worst_noff
+
+    weak = dataclasses.replace(curves, star={k: v * 0.1 for k, v in curves.star.items()})
+    rows = control_metrics(weak, dynamics=dyn)
+    assert all(r["eq_noff_oracle_m"] is None and r["noff_tolerance_N"] is None for r in rows)
+    assert np.isnan(worst_noff(rows)) and summarize_control(rows)[0]["noff_oracle_roots"] == 0
+    # where the oracle has one and the learned curve has none: infinitely wrong
+    flat = dataclasses.replace(curves, hat={k: 0 * v for k, v in curves.star.items()})
+    assert worst_noff(control_metrics(flat, dynamics=dyn)) == np.inf
 
 
 def test_a_synthesizer_that_copies_its_input_has_the_known_curve():
@@ -298,8 +315,10 @@ def test_finetune_resumes_after_a_crash_bit_identical(tmp_path, monkeypatch):
     init = tmp_path / "init"
     save_checkpoint(init, 0, _random_synth(2).params,
                     {"size": 16, "width_mult": 0.25, "name": "tiny", "kind": "params"})  # fmt: skip
+    wide = jp.SynthConfig(size=16, width_mult=0.5, name="tiny-wide", max_width=64)
     kw = dict(init=init, steps=3, batch=2, stream=STREAM, eval_every=1, checkpoint_every=1,
-              loss=LossConfig(penalty=Penalty.HUBER), progress=False)  # fmt: skip
+              loss=LossConfig(penalty=Penalty.HUBER), progress=False,
+              widen_to=wide)  # fmt: skip  # the grown network resumes too
     finetune(tmp_path / "a", **kw)
     real = ft.make_step
 
@@ -319,6 +338,7 @@ def test_finetune_resumes_after_a_crash_bit_identical(tmp_path, monkeypatch):
     monkeypatch.setattr(ft, "make_step", real)
     assert finetune(tmp_path / "b", **kw)["resumed_from"] == 2
     a, b = jp.load_synthesizer(tmp_path / "a"), jp.load_synthesizer(tmp_path / "b")
+    assert a.config == b.config == wide
     for x, y in zip(jax.tree.leaves(a.params), jax.tree.leaves(b.params), strict=True):
         np.testing.assert_array_equal(x, y)
     with pytest.raises(jp.JaxpixError, match="learning rate"):

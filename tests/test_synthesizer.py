@@ -3,6 +3,7 @@
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 from jaxpix import layers
 from jaxpix import synthesizer as syn
@@ -217,3 +218,50 @@ def test_zero_head_starts_from_the_identity_warp():
     params = syn.FlowNet(cfg).init(jax.random.key(1), img, jnp.array([10.0, 20.0]))
     synth = syn.Synthesizer(cfg, params)
     np.testing.assert_allclose(synth.batch(img, jnp.array([10.0, 20.0])), img, atol=1e-6)
+
+
+def test_widen_keeps_the_function_and_adam_pulls_the_copies_apart(tmp_path):
+    from jaxpix.checkpoints import save_checkpoint
+    from jaxpix.errors import JaxpixError
+    from jaxpix.pretrained import load_synthesizer
+
+    cfg = syn.SynthConfig(size=16, width_mult=0.25)  # widths 4, 8, 16, 32, 64
+    img = jax.random.uniform(jax.random.key(0), (3, 16, 16, 3))
+    sbar = jnp.array([10.0, 20.0, 30.0])
+    net = syn.FlowNet(cfg, fast=False)  # the plain network compiles faster
+    # random weights, drawn here: flax's init compiles a forward pass (seconds)
+    rng = np.random.default_rng(1)
+    shapes = jax.eval_shape(net.init, jax.random.key(1), img, sbar)
+    params = jax.tree.map(
+        lambda a: rng.uniform(-1, 1, a.shape).astype(np.float32) / np.sqrt(16 * a.shape[-1]), shapes
+    )
+    small = syn.Synthesizer(cfg, params)
+    big_cfg = syn.SynthConfig(size=16, width_mult=0.5, max_width=64)
+    assert big_cfg.widths() == [8, 16, 32, 64, 64]
+    big = syn.widen(small, big_cfg, jax.random.key(2))
+    assert syn.count_params(big_cfg) == sum(x.size for x in jax.tree.leaves(big.params))
+    plain = syn.FlowNet(big_cfg, fast=False)  # the fast one equals it, tested above
+    want = net.apply(small.params, img, sbar)
+    np.testing.assert_allclose(plain.apply(big.params, img, sbar), want, atol=2e-6)
+    assert float(jnp.abs(want).max()) > 0.05  # a real, non-zero flow
+
+    # the copies of a channel (new j copies old j % 4) get gradients that are not proportional,
+    # so Adam (blind to a gradient's scale) moves them apart
+    g = jax.grad(lambda p: jnp.mean((plain.apply(p, img, sbar) - 0.1) ** 2))(big.params)
+    g = g["params"]["enc1_w"].reshape(-1, 16)
+    live = [j for j in range(8) if float(jnp.linalg.norm(g[:, j])) > 0]
+    cos = [float(g[:, j] @ g[:, j + 8] / jnp.linalg.norm(g[:, j]) / jnp.linalg.norm(g[:, j + 8]))
+           for j in live]  # fmt: skip
+    assert len(live) >= 4 and max(cos) < 0.9995  # a proportional split: 1
+
+    # the cap is kept in the checkpoint's config and read back
+    save_checkpoint(tmp_path / "w", 1, big.params, {**big_cfg.to_meta(), "kind": "params"})
+    back = load_synthesizer(tmp_path / "w")
+    assert back.config == big_cfg
+    assert "max_width" not in cfg.to_meta()  # old checkpoints' settings are unchanged
+    with pytest.raises(JaxpixError, match="only grows"):
+        syn.widen(big, cfg, jax.random.key(0))
+    with pytest.raises(JaxpixError, match="image size"):
+        syn.widen(small, syn.SynthConfig(size=32, width_mult=0.5), jax.random.key(0))
+    with pytest.raises(JaxpixError, match="max_width"):
+        syn.SynthConfig(max_width=1)

@@ -8,6 +8,7 @@ step k is drawn from ``fold_in(key(seed), k)``, so a run killed and started agai
 directory resumes from its newest checkpoint and continues exactly as an uninterrupted run.
 
     python -m jaxpix.train.finetune -o runs/control --steps 3000 [--control 0.1] [--init DIR]
+        [--width-mult 0.5 --max-width 256]   # grow the network first (Net2WiderNet)
 
 writes orbax checkpoints (parameters, optimizer state, step, settings) and ``log.jsonl``
 (step, train loss terms, held-out loss terms); ``--export DIR`` writes the params-only
@@ -41,7 +42,7 @@ from jaxpix.pretrained import (
     load_synthesizer,
 )
 from jaxpix.scene import HELDOUT_STREETS
-from jaxpix.synthesizer import Synthesizer
+from jaxpix.synthesizer import SynthConfig, Synthesizer, widen
 from jaxpix.train.objectives import LossConfig, Penalty, loss_terms
 from jaxpix.train.trainer import TrainState, fresh_arrays
 
@@ -97,15 +98,22 @@ def finetune(
     eval_every: int = 250,
     checkpoint_every: int = 250,
     progress: bool = True,
+    widen_to: SynthConfig | None = None,
 ) -> dict:
     """Train to ``steps`` updates in total from the synthesizer in ``init`` (default: the
     shipped one), resuming from ``out_dir`` if it holds a checkpoint of the same settings.
-    Adam with a cosine decay from ``lr`` to lr / 20 at ``steps``."""
+    Adam with a cosine decay from ``lr`` to lr / 20 at ``steps``. ``widen_to``: first grow
+    the network to that config's widths, computing the same function (``synthesizer.widen``,
+    its split drawn from ``seed``)."""
     check_stage_args(lr, steps=steps, batch=batch, eval_every=eval_every,
                      checkpoint_every=checkpoint_every)  # fmt: skip
     loss = LossConfig() if loss is None else loss
     init_dir = Path(DEFAULT_CHECKPOINT if init is None else init)
     start_synth = load_synthesizer(init_dir)
+    grown_from = None
+    if widen_to is not None:
+        grown_from = start_synth.config.to_meta()
+        start_synth = widen(start_synth, widen_to, jax.random.split(jax.random.key(seed))[1])
     cfg = start_synth.config
     stream = StreamConfig(size=cfg.size) if stream is None else stream
     if stream.size != cfg.size:
@@ -123,6 +131,7 @@ def finetune(
             "trained_steps": info.get("trained_steps", info["step"]),
             "data": info.get("data"),
             "init": info.get("init"),
+            **({} if grown_from is None else {"widened_from": grown_from}),
         },
         "loss": loss.to_dict(),
         "stream": json.loads(json.dumps(dataclasses.asdict(stream))),
@@ -246,10 +255,20 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--checkpoint-every", type=int, default=250)
     ap.add_argument("--export", help="also write the params-only checkpoint here")
+    ap.add_argument("--width-mult", type=float,
+                    help="first grow the network to this width multiplier")  # fmt: skip
+    ap.add_argument("--max-width", type=int, help="with --width-mult: cap on any layer's channels")
     args = ap.parse_args(argv)
 
     def run():
-        size = load_synthesizer(args.init).config.size  # the stream renders the network's size
+        start = load_synthesizer(args.init).config
+        size = start.size  # the stream renders the network's size
+        grown = None
+        if args.width_mult is not None or args.max_width is not None:
+            grown = SynthConfig(
+                size, start.width_mult if args.width_mult is None else args.width_mult,
+                f"{start.name}-wide", start.grid, args.max_width,
+            )  # fmt: skip
         return finetune(
             args.output, init=args.init, steps=args.steps, batch=args.batch, lr=args.lr,
             loss=LossConfig(
@@ -260,6 +279,7 @@ def main(argv=None) -> int:
                                 near_fraction=args.near_fraction, size=size),
             seed=args.seed,
             checkpoint_every=args.checkpoint_every, eval_every=args.checkpoint_every,
+            widen_to=grown,
         )  # fmt: skip
 
     return stage_cli("jaxpix.train.finetune", argv, args, run)
