@@ -295,9 +295,10 @@ def summarize_control(rows: list[dict]) -> list[dict]:
                     "min_noff_tolerance_N": min((r["noff_tolerance_N"] for r in sel
                                                  if r["noff_tolerance_N"] is not None),
                                                 default=float("nan")),
-                    "max_du_at_noff_N": max((r["du_at_noff_N"] for r in sel
-                                             if r["du_at_noff_N"] is not None),
-                                            default=float("nan")),
+                    "worst_du_over_noff_tolerance": max(
+                        (r["du_over_noff_tolerance"] for r in sel
+                         if r.get("du_over_noff_tolerance") is not None),
+                        default=float("nan")),
                     "sign_ok": all(r["sign_ok"] for r in sel),
                     "sign_ok_where_oracle": all(r["sign_ok_where_oracle"] for r in sel),
                     "oracle_sign_ok": all(r["oracle_sign_ok"] for r in sel),
@@ -329,7 +330,9 @@ def control_targets(rows: list[dict], eps2: float, eps2_today: float = 2342.0) -
         ("ε2 (N) at s̄ = 10 m over the analysed region, at most a fifth of today's",
          eps2, eps2_today / 5),
     ]  # fmt: skip
-    return [{"target": t, "value": v, "limit": lim, "met": bool(v <= lim)} for t, v, lim in checks]
+    # NaN: no case has what the target compares against (the oracle's equilibrium): undefined
+    return [{"target": t, "value": v, "limit": lim, "met": None if np.isnan(v) else bool(v <= lim)}
+            for t, v, lim in checks]  # fmt: skip
 
 
 def control_markdown(summary: list[dict], targets: list[dict]) -> str:
@@ -338,25 +341,27 @@ def control_markdown(summary: list[dict], targets: list[dict]) -> str:
             return "oracle: none"  # the target is undefined there, not missed
         return "no root" if not np.isfinite(v) else f"{100 * v:.1f} %"
 
-    newtons = lambda v: "–" if np.isnan(v) else f"{v:.0f}"  # noqa: E731
+    num = lambda v, f: "–" if np.isnan(v) else format(v, f)  # noqa: E731
     yes = lambda b: "yes" if b else "**no**"  # noqa: E731
     lines = [
         "| cases | error | s̄ (m) | max abs(u - u*) (N) | saturated | RMS (N) | eq. error with "
         "ff, worst | without ff vs oracle, worst | oracle has one (cases) | 5 % of it in "
-        "force, smallest (N) | abs(u - u*) there, largest (N) | sign right | where the "
-        "oracle's is | oracle's sign |",
+        "force, smallest (N) | abs(u - u*) there over that 5 %, worst case | sign right | "
+        "where the oracle's is | oracle's sign |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     lines += [
         f"| {r['split']} ({r['cases']}) | {r['kind']} | {r['sbar_m']:g} | {r['max_du_N']:.0f} "
         f"| {r['max_du_saturated_N']:.0f} | {r['rms_du_N']:.0f} | {pct(r['worst_eq_ff_rel'])} "
         f"| {pct(r['worst_eq_noff_rel'])} | {r['noff_oracle_roots']} "
-        f"| {newtons(r['min_noff_tolerance_N'])} | {newtons(r['max_du_at_noff_N'])} "
+        f"| {num(r['min_noff_tolerance_N'], '.0f')} "
+        f"| {num(r['worst_du_over_noff_tolerance'], '.2g')} "
         f"| {yes(r['sign_ok'])} | {yes(r['sign_ok_where_oracle'])} | {yes(r['oracle_sign_ok'])} |"
         for r in summary
     ]
     lines += ["", "| target | measured | limit | met |", "|---|---|---|---|"]
-    lines += [f"| {t['target']} | {t['value']:.3g} | {t['limit']:.3g} | {yes(t['met'])} |"
+    lines += [f"| {t['target']} | {t['value']:.3g} | {t['limit']:.3g} "
+              f"| {'undefined' if t['met'] is None else yes(t['met'])} |"
               for t in targets]  # fmt: skip
     return "\n".join(lines) + "\n"
 

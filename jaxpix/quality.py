@@ -20,7 +20,8 @@ error, in one jitted, vmapped program per case. ``control_metrics`` reduces a cu
   ``noff_tolerance_N`` = slope x ``NOFF_TOLERANCE`` x eq_noff, the force error that moves the
   no-feedforward equilibrium by that fraction (to first order): where the exact force curve
   flattens near the cruise force, a small force error is a large spacing error;
-  ``du_at_noff_N``: |û - u*| there, the force error the learned reference makes;
+  ``du_at_noff_N``: |û - u*| there, the force error the learned reference makes, and
+  ``du_over_noff_tolerance`` the two's ratio (below 1: the target holds, to first order);
 * ``sign_ok``: whether û pushes the right way, û (s - s̄) < 0 (follower force -û accelerates
   when too far), at every grid spacing at least ``margin`` m from s̄; ``wrong_sign_m``: the
   spacings where it does not. At 64 x 64 the exact generalized curve itself wiggles through
@@ -214,6 +215,8 @@ def control_metrics(
                     "noff_slope_N_per_m": slope,
                     "noff_tolerance_N": None if o_noff is None else slope * NOFF_TOLERANCE * o_noff,
                     "du_at_noff_N": None if o_noff is None else abs(_at(curves.s, du, o_noff)),
+                    "du_over_noff_tolerance": None if o_noff is None or not slope else
+                    abs(_at(curves.s, du, o_noff)) / (slope * NOFF_TOLERANCE * o_noff),
                     "sign_ok": bool(bad.size == 0),
                     "wrong_sign_m": [float(v) for v in bad[:20]],
                     "sign_ok_where_oracle": bool(np.setdiff1d(bad, bad_star).size == 0),

@@ -70,7 +70,8 @@ class SynthConfig:
     """Static network settings: image ``size`` (a power of two, square), ``width_mult``, an
     optional cap ``max_width`` on every layer's channels (the two layers next to the 1 x 1
     bottleneck hold most parameters but little compute, so a cap widens the full-resolution
-    layers at a small cost in checkpoint size) and the sampler's identity ``grid``."""
+    layers for fewer parameters than an uncapped width) and the sampler's identity
+    ``grid``."""
 
     size: int = 64
     width_mult: float = 0.25
@@ -324,6 +325,9 @@ def widen(synth: Synthesizer, config: SynthConfig, key) -> Synthesizer:
     if any(n < o for o, n in zip(w_old, w_new, strict=True)):
         raise JaxpixError(f"widen only grows widths: {w_old} -> {w_new}; give a wider config")
     # parameter surgery done once, in NumPy: no compilation; the split drawn from ``key``
+    typed = isinstance(key, jax.Array) and jnp.issubdtype(key.dtype, jax.dtypes.prng_key)
+    if not typed and not (isinstance(key, jax.Array) and key.dtype == jnp.uint32):
+        raise JaxpixError(f"widen takes a PRNG key, jax.random.key(seed), got {key!r}")
     rng = np.random.default_rng(np.asarray(jax.random.key_data(key)).ravel().tolist())
     params = {k: np.asarray(v) for k, v in synth.params["params"].items()}
     depth = old.depth

@@ -184,6 +184,7 @@ def test_oracle_against_itself_scores_zero():
     off = dataclasses.replace(curves, hat={k: v - 88.0 for k, v in curves.star.items()})
     (r, _) = control_metrics(off, dynamics=dyn)
     assert r["eq_noff_rel_error"] == pytest.approx(0.05) and r["du_at_noff_N"] == pytest.approx(88)
+    assert r["du_over_noff_tolerance"] == pytest.approx(1.0)
     # where the exact force never reaches the cruise force, the target is undefined, not missed
     from jaxpix.analysis.openloop import summarize_control, worst_noff
 

@@ -245,14 +245,23 @@ def test_widen_keeps_the_function_and_adam_pulls_the_copies_apart(tmp_path):
     np.testing.assert_allclose(plain.apply(big.params, img, sbar), want, atol=2e-6)
     assert float(jnp.abs(want).max()) > 0.05  # a real, non-zero flow
 
-    # the copies of a channel (new j copies old j % 4) get gradients that are not proportional,
-    # so Adam (blind to a gradient's scale) moves them apart
+    # the copies of a channel (enc1's new j copies old j % 8) get gradients that are not
+    # proportional, so Adam (blind to a gradient's scale) moves them apart
     g = jax.grad(lambda p: jnp.mean((plain.apply(p, img, sbar) - 0.1) ** 2))(big.params)
     g = g["params"]["enc1_w"].reshape(-1, 16)
     live = [j for j in range(8) if float(jnp.linalg.norm(g[:, j])) > 0]
     cos = [float(g[:, j] @ g[:, j + 8] / jnp.linalg.norm(g[:, j]) / jnp.linalg.norm(g[:, j + 8]))
            for j in live]  # fmt: skip
     assert len(live) >= 4 and max(cos) < 0.9995  # a proportional split: 1
+
+    # uncapped, the bottleneck grows too (64 -> 128 channels, s̄ still its last input)
+    free_cfg = syn.SynthConfig(size=16, width_mult=0.5)
+    free = syn.widen(small, free_cfg, jax.random.key(3))
+    assert free.params["params"]["dec3_w"].shape[2] == 129
+    got = syn.FlowNet(free_cfg, fast=False).apply(free.params, img, sbar)
+    np.testing.assert_allclose(got, want, atol=2e-6)
+    with pytest.raises(JaxpixError, match="PRNG key"):
+        syn.widen(small, free_cfg, 0)
 
     # the cap is kept in the checkpoint's config and read back
     save_checkpoint(tmp_path / "w", 1, big.params, {**big_cfg.to_meta(), "kind": "params"})

@@ -257,7 +257,11 @@ def main(argv=None) -> int:
     ap.add_argument("--export", help="also write the params-only checkpoint here")
     ap.add_argument("--width-mult", type=float,
                     help="first grow the network to this width multiplier")  # fmt: skip
-    ap.add_argument("--max-width", type=int, help="with --width-mult: cap on any layer's channels")
+    ap.add_argument(
+        "--max-width",
+        type=int,
+        help="when growing: cap on any layer's channels (default: the start's)",
+    )
     args = ap.parse_args(argv)
 
     def run():
@@ -267,7 +271,8 @@ def main(argv=None) -> int:
         if args.width_mult is not None or args.max_width is not None:
             grown = SynthConfig(
                 size, start.width_mult if args.width_mult is None else args.width_mult,
-                f"{start.name}-wide", start.grid, args.max_width,
+                start.name if start.name.endswith("-wide") else f"{start.name}-wide", start.grid,
+                start.max_width if args.max_width is None else args.max_width,
             )  # fmt: skip
         return finetune(
             args.output, init=args.init, steps=args.steps, batch=args.batch, lr=args.lr,
