@@ -370,3 +370,12 @@ def test_closed_loop_cost_gradient_matches_finite_differences():
     shift = lambda s: jax.tree_util.tree_map(lambda p, v: p + s * v, synth.params, d)  # noqa: E731
     fd = (float(cost(shift(eps))) - float(cost(shift(-eps)))) / (2 * eps)
     assert fd == pytest.approx(norm, rel=0.05)
+    # forces compared clipped: at 0.001 throttle the force term is at most (0.002)^2
+    tight = dataclasses.replace(loop, u_clip=1e-3)
+    terms = jax.jit(lambda p: loop_cost(Synthesizer(TINY, p), cam, episodes, tight, sim))(
+        synth.params
+    )
+    unclipped = float(loop_cost(synth, cam, episodes, loop, sim)["force"])
+    assert float(terms["force"]) <= 4e-6 < unclipped
+    with pytest.raises(jp.JaxpixError, match="u_clip"):
+        LoopConfig(u_clip=0.0)

@@ -40,7 +40,7 @@ from jaxpix.reference import LearnedReference, OracleReference
 from jaxpix.scene import HELDOUT_STREETS, Leader, Scene, stack
 from jaxpix.synthesizer import Synthesizer
 from jaxpix.train.finetune import check_stage_args, run_stage, stage_cli
-from jaxpix.train.objectives import LossConfig, loss_terms
+from jaxpix.train.objectives import LossConfig, Penalty, loss_terms
 from jaxpix.train.trainer import TrainState, fresh_arrays
 
 
@@ -48,7 +48,9 @@ from jaxpix.train.trainer import TrainState, fresh_arrays
 class LoopConfig:
     """Episodes of one step (static): ``episodes`` runs of ``duration`` s at ``fps``; starts
     at rest ``s0_range`` m apart; s̄ uniform in ``sbar_range`` m; ``kind`` the error image.
-    ``u_weight`` and ``anchor`` weigh the cost's terms; ``anchor_batch`` images per step of
+    ``u_weight`` and ``anchor`` weigh the cost's terms; ``u_clip``: both forces clipped to
+    ±u_clip throttle before they are compared (a near-collision's unclipped force error
+    otherwise dominates the cost; None: no clipping); ``anchor_batch`` images per step of
     the image objective ``anchor_loss`` (row C of the README's ablation used the default,
     the squared control term)."""
 
@@ -62,6 +64,7 @@ class LoopConfig:
     anchor: float = 1.0
     anchor_batch: int = 16
     anchor_loss: LossConfig = LossConfig()
+    u_clip: float | None = None
 
     def __post_init__(self):
         object.__setattr__(self, "kind", as_enum(ErrorKind, self.kind, "error image"))
@@ -73,6 +76,8 @@ class LoopConfig:
             raise JaxpixError(f"episodes must be an even number >= 2, got {self.episodes}")
         if not 0 < self.s0_range[0] <= self.s0_range[1]:
             raise JaxpixError(f"s0_range must be positive metres, got {self.s0_range}")
+        if self.u_clip is not None and not self.u_clip > 0:
+            raise JaxpixError(f"u_clip must be > 0 throttle or None, got {self.u_clip!r}")
 
 
 def sample_episodes(key, stream: StreamConfig, pool, loop: LoopConfig):
@@ -106,7 +111,10 @@ def loop_cost(synth: Synthesizer, camera: Camera, episodes, loop: LoopConfig, si
             simulate(scene, dyn, ctrl, init, reference=OracleReference(), config=sim)
         )
         ds = jnp.mean(((tl.spacing - to.spacing) / dyn.sbar) ** 2)
-        du = jnp.mean(((tl.u - to.u) / dyn.force_max) ** 2)
+        ul, uo = tl.u / dyn.force_max, to.u / dyn.force_max
+        if loop.u_clip is not None:
+            ul, uo = (jnp.clip(u, -loop.u_clip, loop.u_clip) for u in (ul, uo))
+        du = jnp.mean((ul - uo) ** 2)
         return ds, du
 
     ds, du = jax.vmap(one)(*episodes)
@@ -195,12 +203,27 @@ def main(argv=None) -> int:
     ap.add_argument("--episodes", type=int, default=8)
     ap.add_argument("--duration", type=float, default=15.0)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--u-clip", type=float, help="compare forces clipped to this throttle")
+    ap.add_argument("--anchor", type=float, default=1.0, help="weight of the image objective")
+    ap.add_argument("--anchor-control", type=float, default=0.1,
+                    help="its control weight (as train.finetune's --control)")  # fmt: skip
+    ap.add_argument("--anchor-background", type=float, default=0.0)
+    ap.add_argument("--anchor-plain-weight", type=float, default=1.0)
+    ap.add_argument("--anchor-penalty", choices=[p.value for p in Penalty], default="squared")
+    ap.add_argument("--anchor-clip", type=float)
     ap.add_argument("--export", help="also write the params-only checkpoint here")
     args = ap.parse_args(argv)
-    return stage_cli("jaxpix.train.closedloop", argv, args, lambda: finetune_loop(
-        args.output, init=args.init, steps=args.steps, lr=args.lr, seed=args.seed,
-        loop=LoopConfig(episodes=args.episodes, duration=args.duration),
-    ))  # fmt: skip
+
+    def run():
+        anchor = LossConfig(control=args.anchor_control, background=args.anchor_background,
+                            plain=args.anchor_plain_weight, penalty=Penalty(args.anchor_penalty),
+                            clip=args.anchor_clip)  # fmt: skip
+        loop = LoopConfig(episodes=args.episodes, duration=args.duration, u_clip=args.u_clip,
+                          anchor=args.anchor, anchor_loss=anchor)  # fmt: skip
+        return finetune_loop(args.output, init=args.init, steps=args.steps, lr=args.lr,
+                             seed=args.seed, loop=loop)  # fmt: skip
+
+    return stage_cli("jaxpix.train.closedloop", argv, args, run)
 
 
 if __name__ == "__main__":
