@@ -72,6 +72,10 @@ def loop_columns(learned: dict, oracle: dict) -> dict:
     return out
 
 
+def _undefined_as_label(v: float):
+    return "oracle: none" if np.isnan(v) else v
+
+
 def evaluate_row(name: str, checkpoint, out: Path, oracle: dict, *, quick=False, progress=True):
     synth = jp.load_synthesizer(checkpoint)
     row_dir = out / name
@@ -101,9 +105,10 @@ def evaluate_row(name: str, checkpoint, out: Path, oracle: dict, *, quick=False,
         "max_du_saturated_heldout_N": worst(held, "max_du_saturated_N"),
         "rms_du_heldout_N": float(np.sqrt(np.mean([r["rms_du_N"] ** 2 for r in held]))),
         "eq_ff_worst_heldout": worst(held, "eq_ff_rel_error"),
-        "eq_noff_worst_heldout": openloop.worst_noff(held),
+        # JSON keeps inf and NaN both as null: an undefined target is stored as its label
+        "eq_noff_worst_heldout": _undefined_as_label(openloop.worst_noff(held)),
         "eq_ff_worst_heldout_colour": worst(held_col, "eq_ff_rel_error"),
-        "eq_noff_worst_heldout_colour": openloop.worst_noff(held_col),
+        "eq_noff_worst_heldout_colour": _undefined_as_label(openloop.worst_noff(held_col)),
         "wrong_sign_cases": sum(
             not r["sign_ok_where_oracle"] for r in control["rows"] if r["kind"] == "generalized"
         ),
