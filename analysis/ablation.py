@@ -158,8 +158,6 @@ def markdown(rows) -> str:
         if isinstance(v, str):
             return v
         if key.startswith("eq_"):
-            if np.isnan(v):
-                return "oracle: none"  # undefined: no case's oracle has that equilibrium
             return "no root" if not np.isfinite(v) else f"{100 * v:.1f} %"
         if key == "l1":
             return f"{v:.4f}"

@@ -197,8 +197,10 @@ def control_metrics(
                 bad = wrong_sign(curves.s, hat, sbar, margin)
                 bad_star = wrong_sign(curves.s, star, sbar, margin)
                 rel = lambda a, b: None if a is None or b is None else abs(a - b) / b  # noqa: E731
-                slope = None if o_noff is None else abs(_at(curves.s, np.gradient(star, curves.s),
-                                                            o_noff))  # fmt: skip
+                slope = tol = du_noff = None
+                if o_noff is not None:
+                    slope = abs(_at(curves.s, np.gradient(star, curves.s), o_noff))
+                    tol, du_noff = slope * NOFF_TOLERANCE * o_noff, abs(_at(curves.s, du, o_noff))
                 rows.append({
                     **dataclasses.asdict(case),
                     "sbar_m": float(sbar),
@@ -213,10 +215,9 @@ def control_metrics(
                     "eq_ff_rel_error": rel(h_ff, float(sbar)),
                     "eq_noff_rel_error": rel(h_noff, o_noff),
                     "noff_slope_N_per_m": slope,
-                    "noff_tolerance_N": None if o_noff is None else slope * NOFF_TOLERANCE * o_noff,
-                    "du_at_noff_N": None if o_noff is None else abs(_at(curves.s, du, o_noff)),
-                    "du_over_noff_tolerance": None if o_noff is None or not slope else
-                    abs(_at(curves.s, du, o_noff)) / (slope * NOFF_TOLERANCE * o_noff),
+                    "noff_tolerance_N": tol,
+                    "du_at_noff_N": du_noff,
+                    "du_over_noff_tolerance": du_noff / tol if tol else None,
                     "sign_ok": bool(bad.size == 0),
                     "wrong_sign_m": [float(v) for v in bad[:20]],
                     "sign_ok_where_oracle": bool(np.setdiff1d(bad, bad_star).size == 0),

@@ -39,8 +39,14 @@ from jaxpix.pretrained import DEFAULT_CHECKPOINT, load_synthesizer
 from jaxpix.reference import LearnedReference, OracleReference
 from jaxpix.scene import HELDOUT_STREETS, Leader, Scene, stack
 from jaxpix.synthesizer import Synthesizer
-from jaxpix.train.finetune import check_stage_args, run_stage, stage_cli
-from jaxpix.train.objectives import LossConfig, Penalty, loss_terms
+from jaxpix.train.finetune import (
+    add_loss_args,
+    check_stage_args,
+    loss_from_args,
+    run_stage,
+    stage_cli,
+)
+from jaxpix.train.objectives import LossConfig, loss_terms
 from jaxpix.train.trainer import TrainState, fresh_arrays
 
 
@@ -205,19 +211,12 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--u-clip", type=float, help="compare forces clipped to this throttle")
     ap.add_argument("--anchor", type=float, default=1.0, help="weight of the image objective")
-    ap.add_argument("--anchor-control", type=float, default=0.1,
-                    help="its control weight (as train.finetune's --control)")  # fmt: skip
-    ap.add_argument("--anchor-background", type=float, default=0.0)
-    ap.add_argument("--anchor-plain-weight", type=float, default=1.0)
-    ap.add_argument("--anchor-penalty", choices=[p.value for p in Penalty], default="squared")
-    ap.add_argument("--anchor-clip", type=float)
+    add_loss_args(ap, prefix="anchor-")
     ap.add_argument("--export", help="also write the params-only checkpoint here")
     args = ap.parse_args(argv)
 
     def run():
-        anchor = LossConfig(control=args.anchor_control, background=args.anchor_background,
-                            plain=args.anchor_plain_weight, penalty=Penalty(args.anchor_penalty),
-                            clip=args.anchor_clip)  # fmt: skip
+        anchor = loss_from_args(args, "anchor-")
         loop = LoopConfig(episodes=args.episodes, duration=args.duration, u_clip=args.u_clip,
                           anchor=args.anchor, anchor_loss=anchor)  # fmt: skip
         return finetune_loop(args.output, init=args.init, steps=args.steps, lr=args.lr,

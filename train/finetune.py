@@ -230,6 +230,25 @@ def run_stage(
             "seconds": time.perf_counter() - t0, **last}  # fmt: skip
 
 
+def add_loss_args(ap: argparse.ArgumentParser, prefix: str = "") -> None:
+    """The image objective's options (``LossConfig``), named ``--{prefix}control`` etc."""
+    ap.add_argument(f"--{prefix}control", type=float, default=0.1,
+                    help="weight of the control term (0: the paper's L1 objective)")  # fmt: skip
+    ap.add_argument(f"--{prefix}background", type=float, default=0.0,
+                    help="weight of L1(I_Syn(s0, y), y0), the learned background")  # fmt: skip
+    ap.add_argument(f"--{prefix}plain-weight", type=float, default=1.0,
+                    help="the plain error share of the control term (generalized: 1)")  # fmt: skip
+    ap.add_argument(f"--{prefix}penalty", choices=[p.value for p in Penalty], default="squared")
+    ap.add_argument(f"--{prefix}clip", type=float, help="compare forces clipped to this throttle")
+
+
+def loss_from_args(args: argparse.Namespace, prefix: str = "") -> LossConfig:
+    get = lambda name: getattr(args, prefix.replace("-", "_") + name)  # noqa: E731
+    return LossConfig(control=get("control"), background=get("background"),
+                      plain=get("plain_weight"), penalty=Penalty(get("penalty")),
+                      clip=get("clip"))  # fmt: skip
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("-o", "--output", required=True)
@@ -237,18 +256,7 @@ def main(argv=None) -> int:
     ap.add_argument("--steps", type=int, default=3000)
     ap.add_argument("--batch", type=int, default=32)
     ap.add_argument("--lr", type=float, default=2e-4)
-    ap.add_argument("--control", type=float, default=0.1,
-                    help="weight of the control term (0: the paper's L1 objective)")  # fmt: skip
-    ap.add_argument(
-        "--background",
-        type=float,
-        default=0.0,
-        help="weight of L1(I_Syn(s0, y), y0), the learned background",
-    )
-    ap.add_argument("--plain-weight", type=float, default=1.0,
-                    help="the plain error share of the control term (generalized: 1)")  # fmt: skip
-    ap.add_argument("--penalty", choices=[p.value for p in Penalty], default="squared")
-    ap.add_argument("--clip", type=float, help="compare forces clipped to this throttle")
+    add_loss_args(ap)
     ap.add_argument("--near-fraction", type=float, default=0.0,
                     help="share of samples within 6 m of their s̄")  # fmt: skip
     ap.add_argument("--extra-streets", type=int, default=60)
@@ -276,10 +284,7 @@ def main(argv=None) -> int:
             )  # fmt: skip
         return finetune(
             args.output, init=args.init, steps=args.steps, batch=args.batch, lr=args.lr,
-            loss=LossConfig(
-                control=args.control, background=args.background, plain=args.plain_weight,
-                penalty=Penalty(args.penalty), clip=args.clip,
-            ),
+            loss=loss_from_args(args),
             stream=StreamConfig(extra_streets=args.extra_streets,
                                 near_fraction=args.near_fraction, size=size),
             seed=args.seed,
