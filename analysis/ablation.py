@@ -32,10 +32,13 @@ from jaxpix.files import atomic_write, json_ready, write_json
 SCENARIOS = ("seed", "road")
 
 
-def _fig9(out: Path, scenario: str, references, checkpoint, progress) -> dict:
+def _fig9(out: Path, scenario: str, references, checkpoint, progress, size=None) -> dict:
     """The Fig. 9 runs of one reference (generalized error); reused from ``out`` when it holds
-    them already for the same checkpoint (an interrupted ablation resumes)."""
+    them already for the same checkpoint (an interrupted ablation resumes). ``size``: the
+    camera's pixels a side (default: the synthesizer's, 64 px for the oracle alone)."""
     source = {"references": list(references), "checkpoint": None}
+    if size is not None:  # left out at the default, so earlier runs' records still match
+        source["size"] = size
     if "learned" in references:
         info = jp.checkpoint_info(checkpoint)
         source["checkpoint"] = {"path": str(checkpoint or "shipped"), "step": info["step"],
@@ -51,6 +54,7 @@ def _fig9(out: Path, scenario: str, references, checkpoint, progress) -> dict:
             references=references,
             controllers=("generalized",),
             checkpoint=checkpoint,
+            size=size,
             progress=progress,
         )
         write_json(src, source, indent=None)

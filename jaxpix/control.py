@@ -22,8 +22,10 @@ from __future__ import annotations
 
 import abc
 import enum
+import functools
 from typing import Any, ClassVar, Self
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 from flax import struct
@@ -48,11 +50,40 @@ class ErrorKind(enum.StrEnum):
     GENERALIZED = "generalized"  # Fig. 4: |y - y0| - |ybar - y0|
 
 
+# Pixel values within this of each other count as equal for the derivative of the generalized
+# error's |.| (values in [0, 1]: a 40th of an 8-bit level). See ``pixel_abs``.
+KINK_WIDTH = 1e-4
+
+
+@functools.partial(jax.custom_jvp, nondiff_argnums=(1,))
+def pixel_abs(x, width: float = KINK_WIDTH):
+    """``|x|`` exactly, with the derivative ``x / sqrt(x^2 + width^2)``: sign(x) wherever
+    ``|x| >> width``, and 0 at the kink instead of a sign that rounding picks.
+
+    The generalized error's |y - y0| needs it. A learned background y0 = I_Syn(s0, y) copies
+    the frame's background to about 1e-6 (half its pixels), so there the sign of y - y0 flips
+    with rounding, and the exact derivative sign(y - y0) (dy - dy0) adds up noise. For the
+    shipped synthesizer at one frame, d u / d position came out +4224 N/m against a secant
+    slope of -1078 N/m; through 20 frames the closed-loop gradient was 10-19 % off and
+    changed when the loop recomputed a frame instead of storing it. With this derivative
+    both agree with central finite differences of the exact force to 0.1 %.
+    """
+    return jnp.abs(x)
+
+
+@pixel_abs.defjvp
+def _pixel_abs_jvp(width, primals, tangents):
+    (x,), (t,) = primals, tangents
+    return jnp.abs(x), x * jax.lax.rsqrt(x * x + width * width) * t
+
+
 def error_image(kind: ErrorKind, ybar, y, y0):
-    """The error image e (same shape as the images; any leading batch axes)."""
+    """The error image e (same shape as the images; any leading batch axes). The
+    generalized one's |.| is ``pixel_abs``: exact values, a derivative that ignores
+    differences below ``KINK_WIDTH``."""
     if as_enum(ErrorKind, kind, "error image") is ErrorKind.PLAIN:
         return ybar - y
-    return jnp.abs(y - y0) - jnp.abs(ybar - y0)
+    return pixel_abs(y - y0) - pixel_abs(ybar - y0)
 
 
 def force_error(force_max, gain, e, axis=None):

@@ -84,6 +84,28 @@ def test_plain_error_sign_depends_on_colour_generalized_does_not():
     assert signs["black", "generalized"] == signs["white", "generalized"] == 1.0
 
 
+def test_pixel_abs_is_exact_and_its_derivative_ignores_rounding_level_differences():
+    from jaxpix.control import KINK_WIDTH, pixel_abs
+
+    x = jnp.array([-0.3, -1e-3, -3e-7, 0.0, 2e-8, 5e-6, 1e-2, 0.7])
+    np.testing.assert_array_equal(pixel_abs(x), jnp.abs(x))
+    d = jax.vmap(jax.grad(pixel_abs))(x)
+    # sign(x) where |x| is many widths; near 0 the slope fades to 0, not to +-1
+    far = jnp.abs(x) >= 100 * KINK_WIDTH
+    np.testing.assert_allclose(d[far], jnp.sign(x[far]), atol=1e-4)
+    assert float(jnp.max(jnp.abs(d[jnp.abs(x) < 1e-5]))) < 0.1
+    # reverse and forward mode agree (the custom rule is a JVP, transposed for the VJP)
+    t = jnp.linspace(-1.0, 1.0, x.size)
+    _, jvp = jax.jvp(pixel_abs, (x,), (t,))
+    np.testing.assert_allclose(jax.vjp(pixel_abs, x)[1](t)[0], jvp, rtol=1e-6)
+    # the value of the generalized error is the paper's, exactly
+    rng = np.random.default_rng(0)
+    yb, y, y0 = (jnp.asarray(rng.uniform(0, 1, (4, 5, 3)), jnp.float32) for _ in range(3))
+    np.testing.assert_array_equal(
+        jp.error_image("generalized", yb, y, y0), jnp.abs(y - y0) - jnp.abs(yb - y0)
+    )
+
+
 def test_pure_pixel_control_leaves_offset_that_feedforward_removes():
     ends = {}
     for ff in (False, True):

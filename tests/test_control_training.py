@@ -12,6 +12,7 @@ import pytest
 
 import jaxpix as jp
 from jaxpix.checkpoints import save_checkpoint
+from jaxpix.control import KINK_WIDTH
 from jaxpix.dataset import StreamConfig, sample_views
 from jaxpix.quality import Case, ControlCurves, control_curves, control_metrics, epsilon2
 from jaxpix.synthesizer import FlowNet, SamplerGrid, SynthConfig, Synthesizer, grid_sample, warp
@@ -117,8 +118,11 @@ def test_control_loss_value_and_gradient_against_a_plain_reference(views, plain_
         hat = s.batch(views.y, views.sbar)
         y0h = s.batch(views.y, jnp.full_like(views.sbar, cfg.s0))
         dp = cfg.gain * jnp.mean(hat - views.ybar, axis=(1, 2, 3))
-        e_hat = jnp.abs(views.y - y0h) - jnp.abs(hat - y0h)
-        e_star = jnp.abs(views.y - views.y0) - jnp.abs(views.ybar - views.y0)
+        # |x| in value, with the derivative of sqrt(x^2 + w^2) (control.pixel_abs's convention)
+        w2 = KINK_WIDTH**2
+        a = lambda x: jnp.sqrt(x**2 + w2) + jax.lax.stop_gradient(jnp.abs(x) - jnp.sqrt(x**2 + w2))  # noqa: E731
+        e_hat = a(views.y - y0h) - a(hat - y0h)
+        e_star = a(views.y - views.y0) - a(views.ybar - views.y0)
         dg = cfg.gain * jnp.mean(e_hat - e_star, axis=(1, 2, 3))
         d = cfg.huber_delta
         rho = lambda x: jnp.where(jnp.abs(x) <= d, 0.5 * x**2 / d, jnp.abs(x) - 0.5 * d)  # noqa: E731

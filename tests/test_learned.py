@@ -106,6 +106,31 @@ def test_shipped_checkpoint_loads_and_synthesizes():
         assert r["l1"] < 0.9 * r["copy_l1"] and r["psnr_db"] > r["copy_psnr_db"] + 1.5, r
 
 
+def test_learned_generalized_force_derivatives_match_finite_differences():
+    """With the learned background y0 = I_Syn(s0, y), y - y0 is at rounding level over much of
+    the image. The force's derivatives (what the closed-loop gradient and gain tuning use) must
+    still be the slope of the force: the exact |.|'s derivative there was rounding noise
+    (+4224 N/m against a slope of -1078 at position 37 m); ``control.pixel_abs``."""
+    synth = jp.load_synthesizer()
+    size = synth.config.size
+    cam = jp.Camera(width=size, height=size)
+    scene = jp.Scene(cam, jp.get_street("downtown"), jp.get_leader("red"))
+    ref = jp.LearnedReference(synth, background="synth")
+    ctrl = jp.PixelController(jp.PAPER_GAIN, "generalized")
+
+    def u(s, q):
+        y, ybar, y0 = ref.observe(scene, s, 10.0, q)
+        return ctrl.force(4000.0, ybar, y, y0)
+
+    s, q = jnp.array([12.0, 12.0]), jnp.array([37.0, 80.0])
+    ds, dq = jax.jit(jax.vmap(jax.grad(u, argnums=(0, 1))))(s, q)
+    f, h = jax.jit(jax.vmap(u)), 1e-2
+    fd_s = (f(s + h, q) - f(s - h, q)) / (2 * h)
+    fd_q = (f(s, q + h) - f(s, q - h)) / (2 * h)
+    np.testing.assert_allclose(ds, fd_s, rtol=0.02)
+    np.testing.assert_allclose(dq, fd_q, rtol=0.05, atol=10.0)
+
+
 def test_identity_synthesizer_gives_zero_plain_control():
     """With a zero flow, ŷ̄ = y: the plain error vanishes, so the learned loop must equal the
     uncontrolled car-following dynamics (LinearFeedback with zero gain)."""
