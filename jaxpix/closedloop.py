@@ -28,6 +28,7 @@ import functools
 import math
 
 import diffrax
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 from flax import struct
@@ -258,11 +259,14 @@ def simulate(
     config = SimConfig() if config is None else config
     solver = diffrax.Tsit5() if solver is None else solver
     check_inputs(scene, dynamics, controller, init, config, reference, solver)
-    return _run(scene, dynamics, controller, init, reference, config, solver)
+    # a solver's settings that are not arrays (diffrax.Tsit5(scan_kind="lax")) are static
+    leaves, settings = eqx.partition(solver, eqx.is_array)
+    return _run(scene, dynamics, controller, init, reference, config, leaves, settings)
 
 
-@functools.partial(jax.jit, static_argnames="config")
-def _run(scene, dynamics, controller, init, reference, config, solver):
+@functools.partial(jax.jit, static_argnames=("config", "settings"))
+def _run(scene, dynamics, controller, init, reference, config, leaves, settings):
+    solver = eqx.combine(leaves, settings)
     x0 = dynamics.error_state(init)
     run = _simulate_sampled if config.mode is Mode.SAMPLED else _simulate_continuous
     xs, us, collided, t_hit = run(scene, dynamics, controller, reference, x0, config, solver)

@@ -61,13 +61,13 @@ def pixel_abs(x, width: float = KINK_WIDTH):
     ``|x| >> width``, and 0 at the kink instead of a sign that rounding picks.
 
     The generalized error's |y - y0| needs it. A learned background y0 = I_Syn(s0, y) copies
-    the frame's background to about 1e-6 (half its pixels), so there the sign of y - y0 flips
+    the frame's background to a few 1e-6 (the median pixel), so there the sign of y - y0 flips
     with rounding, and the exact derivative sign(y - y0) (dy - dy0) adds up noise. For the
     shipped synthesizer at one frame, d u / d position came out +4224 N/m against a secant
     slope of -1078 N/m; through 20 frames the closed-loop gradient was 10-19 % off and
     changed when the loop recomputed a frame instead of storing it. With this derivative
-    both agree with central finite differences of the exact force to 0.1 %.
-    """
+    both agree with central finite differences of the exact force (-1079 N/m; the loop to
+    0.15 % or better)."""
     return jnp.abs(x)
 
 

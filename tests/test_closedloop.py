@@ -439,5 +439,8 @@ def test_simulate_takes_any_diffrax_solver():
     e_euler = float(jnp.max(jnp.abs(euler.x - tsit5.x)))
     e_heun = float(jnp.max(jnp.abs(heun.x - tsit5.x)))
     assert 0 < e_heun < e_euler < 0.05
+    # a solver with settings that are not arrays (static in the jitted run), same arithmetic
+    lax = simulate(SCENE, dyn, ctrl, x0, config=cfg, solver=diffrax.Tsit5(scan_kind="lax"))
+    np.testing.assert_allclose(lax.x, tsit5.x, rtol=1e-6, atol=1e-6)
     with pytest.raises(jp.JaxpixError, match="must be a diffrax solver"):
         simulate(SCENE, dyn, ctrl, x0, config=cfg, solver="tsit5")

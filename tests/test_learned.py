@@ -131,6 +131,33 @@ def test_learned_generalized_force_derivatives_match_finite_differences():
     np.testing.assert_allclose(dq, fd_q, rtol=0.05, atol=10.0)
 
 
+@pytest.mark.slow
+def test_learned_loop_gain_gradient_matches_finite_differences():
+    """The closed-loop gradient of the learned loop (generalized error, moving background, the
+    shipped synthesizer), the one gain tuning follows. With the exact |.|'s derivative it was
+    10 % off central differences here, and changed when a frame was recomputed."""
+    synth = jp.load_synthesizer()
+    cam = jp.Camera(width=synth.config.size, height=synth.config.size)
+    scene = jp.Scene(cam, jp.get_street("downtown"), jp.get_leader("red"))
+    ref = jp.LearnedReference(synth, background="synth")
+    dyn = jp.CarFollowing(sbar=10.0, feedforward=True)
+    cfg = jp.SimConfig(duration=2.0, fps=10.0)
+    v = float(dyn.vbar)
+    x0s = jp.InitialState(np.linspace(6.0, 16.0, 8), v, v + np.linspace(2.0, -2.0, 8),
+                          np.linspace(0.0, 200.0, 8)).broadcast()  # fmt: skip
+
+    def cost(gain):
+        ctrl = jp.PixelController(gain, "generalized")
+        run = lambda x: jp.simulate(scene, dyn, ctrl, x, reference=ref, config=cfg)  # noqa: E731
+        return jnp.mean(jax.vmap(run)(x0s).x[..., 1] ** 2)
+
+    k = jnp.float32(jp.PAPER_GAIN)
+    g = float(jax.jit(jax.grad(cost))(k))
+    c = jax.jit(cost)
+    fd = (float(c(k + 2.0)) - float(c(k - 2.0))) / 4.0
+    assert g == pytest.approx(fd, rel=0.01)
+
+
 def test_identity_synthesizer_gives_zero_plain_control():
     """With a zero flow, ŷ̄ = y: the plain error vanishes, so the learned loop must equal the
     uncontrolled car-following dynamics (LinearFeedback with zero gain)."""
