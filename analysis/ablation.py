@@ -61,6 +61,16 @@ def _fig9(out: Path, scenario: str, references, checkpoint, progress, size=None)
     return {"rows": rows, "spacing": np.load(out / "fig9_spacing.npz")["spacing"]}
 
 
+def oracle_loops(out: Path, size: int, progress=True) -> dict:
+    """The oracle's Fig. 9 runs at ``size`` px a side, shared by every row of that resolution
+    (at 64 px in the directories every earlier row used)."""
+    tag, at = ("", None) if size == 64 else (f"_{size}px", size)
+    return {
+        sc: _fig9(out / f"oracle_fig9_{sc}{tag}", sc, ("oracle",), None, progress, at)
+        for sc in SCENARIOS
+    }
+
+
 def loop_columns(learned: dict, oracle: dict) -> dict:
     """Worst p95 |s_learned - s_oracle| (m) per s̄, collisions and the worst final offset."""
     out = {}
@@ -176,9 +186,7 @@ def markdown(rows) -> str:
 def run(out_dir, specs, *, quick: bool = False, progress: bool = True) -> list[dict]:
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    oracle = {
-        sc: _fig9(out / f"oracle_fig9_{sc}", sc, ("oracle",), None, progress) for sc in SCENARIOS
-    }
+    oracles = {}  # per image size, run when a row first needs it
     done = {}
     if (out / "ablation.json").exists():  # rows of an earlier invocation are kept
         done = {r["name"]: r for r in json.loads((out / "ablation.json").read_text())}
@@ -189,7 +197,10 @@ def run(out_dir, specs, *, quick: bool = False, progress: bool = True) -> list[d
         ):
             rows.append({**done[name], "minutes": minutes, "note": note})
             continue
-        row = evaluate_row(name, checkpoint, out, oracle, quick=quick, progress=progress)
+        size = jp.checkpoint_info(checkpoint)["size"]
+        if size not in oracles:
+            oracles[size] = oracle_loops(out, size, progress)
+        row = evaluate_row(name, checkpoint, out, oracles[size], quick=quick, progress=progress)
         rows.append({**row, "minutes": minutes, "note": note})
         kept = [r for r in done.values() if r["name"] not in {x["name"] for x in rows}]
         _write(out, rows + kept)  # an interrupted run loses no row

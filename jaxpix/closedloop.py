@@ -302,6 +302,14 @@ def check_inputs(scene, dynamics, controller, init, config, reference=None, solv
         raise JaxpixError(
             f"solver must be a diffrax solver such as diffrax.Tsit5(), got {type(solver).__name__}"
         )
+    if solver is not None:
+        try:  # its settings that are not arrays are static arguments of the jitted run
+            hash(eqx.partition(solver, eqx.is_array)[1])
+        except TypeError as err:
+            raise JaxpixError(
+                f"the solver's settings must be arrays or hashable values ({err}); give a "
+                "diffrax solver without list or dict fields"
+            ) from None
     if controller.stateful and config.mode is not Mode.SAMPLED:
         raise JaxpixError(
             f"{type(controller).__name__} carries memory between frames, which needs frames: "

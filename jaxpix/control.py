@@ -64,7 +64,7 @@ def pixel_abs(x, width: float = KINK_WIDTH):
     the frame's background to a few 1e-6 (the median pixel), so there the sign of y - y0 flips
     with rounding, and the exact derivative sign(y - y0) (dy - dy0) adds up noise. For the
     shipped synthesizer at one frame, d u / d position came out +4224 N/m against a secant
-    slope of -1078 N/m; through 20 frames the closed-loop gradient was 10-19 % off and
+    slope of -1078 N/m; through 20 frames the closed-loop gradient was 3.5-19 % off and
     changed when the loop recomputed a frame instead of storing it. With this derivative
     both agree with central finite differences of the exact force (-1079 N/m; the loop to
     0.15 % or better)."""
@@ -74,7 +74,10 @@ def pixel_abs(x, width: float = KINK_WIDTH):
 @pixel_abs.defjvp
 def _pixel_abs_jvp(width, primals, tangents):
     (x,), (t,) = primals, tangents
-    return jnp.abs(x), x * jax.lax.rsqrt(x * x + width * width) * t
+    # at least float32: in float16 width^2 is 0, and the slope at 0 would be 0 / 0
+    xf = x.astype(jnp.promote_types(x.dtype, jnp.float32))
+    slope = xf * jax.lax.rsqrt(xf * xf + jnp.asarray(width, xf.dtype) ** 2)
+    return jnp.abs(x), slope.astype(x.dtype) * t
 
 
 def error_image(kind: ErrorKind, ybar, y, y0):

@@ -87,17 +87,19 @@ def test_plain_error_sign_depends_on_colour_generalized_does_not():
 def test_pixel_abs_is_exact_and_its_derivative_ignores_rounding_level_differences():
     from jaxpix.control import KINK_WIDTH, pixel_abs
 
-    x = jnp.array([-0.3, -1e-3, -3e-7, 0.0, 2e-8, 5e-6, 1e-2, 0.7])
-    np.testing.assert_array_equal(pixel_abs(x), jnp.abs(x))
-    d = jax.vmap(jax.grad(pixel_abs))(x)
-    # sign(x) where |x| is many widths; near 0 the slope fades to 0, not to +-1
-    far = jnp.abs(x) >= 100 * KINK_WIDTH
-    np.testing.assert_allclose(d[far], jnp.sign(x[far]), atol=1e-4)
-    assert float(jnp.max(jnp.abs(d[jnp.abs(x) < 1e-5]))) < 0.1
-    # reverse and forward mode agree (the custom rule is a JVP, transposed for the VJP)
-    t = jnp.linspace(-1.0, 1.0, x.size)
-    _, jvp = jax.jvp(pixel_abs, (x,), (t,))
-    np.testing.assert_allclose(jax.vjp(pixel_abs, x)[1](t)[0], jvp, rtol=1e-6)
+    vals = [-0.3, -1e-3, -3e-7, 0.0, 2e-8, 5e-6, 1e-2, 0.7]
+    for dtype in (jnp.float32, jnp.float64, jnp.float16):
+        with jax.enable_x64(dtype == jnp.float64):
+            x = jnp.array(vals, dtype)
+            np.testing.assert_array_equal(pixel_abs(x), jnp.abs(x))
+            d = jax.jit(jax.vmap(jax.grad(pixel_abs)))(x)
+            assert d.dtype == dtype and bool(jnp.all(jnp.isfinite(d)))
+            # the slope of sqrt(x^2 + w^2), written out in float64: sign(x) many widths out,
+            # fading to 0 at the kink instead of the +-1 rounding would pick
+            xd = np.asarray(vals, np.float64)
+            want = xd / np.sqrt(xd**2 + KINK_WIDTH**2)
+            tol = 1e-3 if dtype == jnp.float16 else 1e-6
+            np.testing.assert_allclose(np.asarray(d, np.float64), want, rtol=tol, atol=tol)
     # the value of the generalized error is the paper's, exactly
     rng = np.random.default_rng(0)
     yb, y, y0 = (jnp.asarray(rng.uniform(0, 1, (4, 5, 3)), jnp.float32) for _ in range(3))
@@ -426,6 +428,7 @@ def test_a_new_controller_is_one_class():
 
 def test_simulate_takes_any_diffrax_solver():
     import diffrax
+    import equinox as eqx
 
     dyn, x0 = CarFollowing(sbar=12.0), jp.InitialState(10.0, 5.0, 4.0)
     ctrl = LinearFeedback((0.0, -300.0, 900.0))
@@ -444,3 +447,9 @@ def test_simulate_takes_any_diffrax_solver():
     np.testing.assert_allclose(lax.x, tsit5.x, rtol=1e-6, atol=1e-6)
     with pytest.raises(jp.JaxpixError, match="must be a diffrax solver"):
         simulate(SCENE, dyn, ctrl, x0, config=cfg, solver="tsit5")
+
+    class ListSolver(diffrax.Euler):  # a setting that cannot be a static argument
+        options: list = eqx.field(default_factory=lambda: [1])
+
+    with pytest.raises(jp.JaxpixError, match="hashable"):
+        simulate(SCENE, dyn, ctrl, x0, config=cfg, solver=ListSolver())

@@ -122,11 +122,12 @@ def test_learned_generalized_force_derivatives_match_finite_differences():
         y, ybar, y0 = ref.observe(scene, s, 10.0, q)
         return ctrl.force(4000.0, ybar, y, y0)
 
-    s, q = jnp.array([12.0, 12.0]), jnp.array([37.0, 80.0])
+    s, q = jnp.array([12.0, 18.0]), jnp.array([37.0, 80.0])
     ds, dq = jax.jit(jax.vmap(jax.grad(u, argnums=(0, 1))))(s, q)
     f, h = jax.jit(jax.vmap(u)), 1e-2
     fd_s = (f(s + h, q) - f(s - h, q)) / (2 * h)
-    fd_q = (f(s, q + h) - f(s, q - h)) / (2 * h)
+    # the moving textures give the force real structure at a centimetre: a short step
+    fd_q = (f(s, q + h / 10) - f(s, q - h / 10)) / (h / 5)
     np.testing.assert_allclose(ds, fd_s, rtol=0.02)
     np.testing.assert_allclose(dq, fd_q, rtol=0.05, atol=10.0)
 
@@ -135,7 +136,7 @@ def test_learned_generalized_force_derivatives_match_finite_differences():
 def test_learned_loop_gain_gradient_matches_finite_differences():
     """The closed-loop gradient of the learned loop (generalized error, moving background, the
     shipped synthesizer), the one gain tuning follows. With the exact |.|'s derivative it was
-    10 % off central differences here, and changed when a frame was recomputed."""
+    9.8 % off central differences here, and changed when a frame was recomputed."""
     synth = jp.load_synthesizer()
     cam = jp.Camera(width=synth.config.size, height=synth.config.size)
     scene = jp.Scene(cam, jp.get_street("downtown"), jp.get_leader("red"))
@@ -155,7 +156,7 @@ def test_learned_loop_gain_gradient_matches_finite_differences():
     g = float(jax.jit(jax.grad(cost))(k))
     c = jax.jit(cost)
     fd = (float(c(k + 2.0)) - float(c(k - 2.0))) / 4.0
-    assert g == pytest.approx(fd, rel=0.01)
+    assert g == pytest.approx(fd, rel=2e-3)
 
 
 def test_identity_synthesizer_gives_zero_plain_control():

@@ -197,7 +197,10 @@ def run_stage(
     lines = [ln for ln in lines if json.loads(ln)["step"] <= start]
     root = jax.random.key(seed)
     bar = tqdm(total=steps, initial=start, desc=desc, unit="step", disable=not progress)
-    t0, terms = time.perf_counter(), {}
+    # "seconds" counts on from the last kept row: a resumed run's log gives its whole training
+    # time (less the killed process's time after that row)
+    before = json.loads(lines[-1]).get("seconds", 0.0) if lines else 0.0
+    t0, terms = time.perf_counter() - before, {}
     for step in range(start, steps):
         state, terms = step_fn(state, jax.random.fold_in(root, step))
         done = step + 1
