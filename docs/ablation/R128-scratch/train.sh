@@ -1,3 +1,3 @@
 #!/bin/bash
-# R128: training when session 22 ended, not yet scored (about 53 min alone)
+# R128: a fresh 128 px network, 8000 steps of B3's objective, then scored (resumable)
 exec "$(dirname "$0")/../scratch.sh" 128 R128-scratch
