@@ -122,12 +122,17 @@ def test_learned_generalized_force_derivatives_match_finite_differences():
         y, ybar, y0 = ref.observe(scene, s, 10.0, q)
         return ctrl.force(4000.0, ybar, y, y0)
 
-    s, q = jnp.array([12.0, 18.0]), jnp.array([37.0, 80.0])
-    ds, dq = jax.jit(jax.vmap(jax.grad(u, argnums=(0, 1))))(s, q)
-    f, h = jax.jit(jax.vmap(u)), 1e-2
-    fd_s = (f(s + h, q) - f(s - h, q)) / (2 * h)
-    # the moving textures give the force real structure at a centimetre: a short step
-    fd_q = (f(s, q + h / 10) - f(s, q - h / 10)) / (h / 5)
+    # one compiled program for the derivatives and the shifted values: the points, then the
+    # spacing +-1 cm, then the position +-1 mm (the moving textures give the force real
+    # structure at a centimetre)
+    s, q, h, k = np.array([12.0, 18.0, 12.0, 25.0]), np.array([37.0, 80.0, 123.0, 60.0]), 1e-2, 1e-3
+    ss = np.concatenate([s, s + h, s - h, s, s]).astype(np.float32)
+    qs = np.concatenate([q, q, q, q + k, q - k]).astype(np.float32)
+    vals, (ds, dq) = jax.jit(jax.vmap(jax.value_and_grad(u, argnums=(0, 1))))(ss, qs)
+    v = np.asarray(vals, np.float64).reshape(5, len(s))
+    ds, dq = ds[: len(s)], dq[: len(s)]
+    fd_s = (v[1] - v[2]) / (2 * h)
+    fd_q = (v[3] - v[4]) / (2 * k)
     np.testing.assert_allclose(ds, fd_s, rtol=0.02)
     np.testing.assert_allclose(dq, fd_q, rtol=0.05, atol=10.0)
 
