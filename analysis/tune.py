@@ -24,7 +24,7 @@ from jaxpix.errors import as_enum
 from jaxpix.files import figure, json_ready, save_figure, write_json
 from jaxpix.gains import ScalarGain, initial_gain, save_gain
 from jaxpix.reference import ReferenceKind, make_reference
-from jaxpix.tuning import CostConfig, TuneOptions, evaluate, make_episodes, tune
+from jaxpix.tuning import CostConfig, TuneOptions, autodiff_for, evaluate, make_episodes, tune
 
 HELDOUT_COLOURS = ("white", "black", "green")
 
@@ -46,11 +46,14 @@ class TuneSettings:
     size: int | None = None  # oracle only; the learned reference uses the synthesizer's
     plant: str = "road"  # or "seed" (jaxpix.Plant)
     leader_profile: str = "cruise"  # jaxpix.LeaderProfile.parse
+    autodiff: jp.Autodiff | None = None  # the gradient's mode; None: by the parameter count
 
     def __post_init__(self):
         object.__setattr__(self, "param", as_enum(jp.GainKind, self.param, "gain parametrization"))
         object.__setattr__(self, "reference", as_enum(ReferenceKind, self.reference, "reference"))
-        TuneOptions(steps=self.steps, lr=self.lr)  # bad steps or lr fail here, before any output
+        # bad steps, lr or autodiff fail here, before any output
+        opts = TuneOptions(steps=self.steps, lr=self.lr, autodiff=self.autodiff)
+        object.__setattr__(self, "autodiff", opts.autodiff)
 
     def dynamics(self) -> jp.CarFollowing:
         profile = parse_profile(self.leader_profile)
@@ -87,9 +90,9 @@ def run_tune(out_dir, settings: TuneSettings | None = None, progress: bool = Tru
         save(gain0, 0)
     t_tune = time.perf_counter()
     # a run started again on the same directory resumes from out/state (the step count may
-    # grow; every other setting must match)
-    run_meta = {k: v for k, v in dataclasses.asdict(cfg).items() if k != "steps"}
-    opts = TuneOptions(steps=cfg.steps, lr=cfg.lr)
+    # grow and the gradient's mode change; every other setting must match)
+    run_meta = {k: v for k, v in dataclasses.asdict(cfg).items() if k not in ("steps", "autodiff")}
+    opts = TuneOptions(steps=cfg.steps, lr=cfg.lr, autodiff=cfg.autodiff)
     result = tune(gain0, camera, train, val, reference=ref, sim=sim, cost=cost, dyn=dyn,
                   options=opts, on_improve=save, progress=progress, state_dir=out / "state",
                   state_meta=run_meta)  # fmt: skip
@@ -116,6 +119,7 @@ def run_tune(out_dir, settings: TuneSettings | None = None, progress: bool = Tru
         "grid": {"k": ks.tolist(), "train_cost": grid_costs},
         "history": result.history,
         "stopped": result.stopped,
+        "autodiff": autodiff_for(gain0, cfg.autodiff, sim),  # the gradient's mode, as used
         "seconds_per_step": tune_s / max(1, result.steps_run),
         "steps_run": result.steps_run,
         "seconds": time.perf_counter() - t0,

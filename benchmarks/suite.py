@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import os
 import platform
 import resource
@@ -353,55 +354,95 @@ def bench_python_loop(p: Problem, cfg: BenchSettings) -> list[dict]:
 
 
 def bench_gradient(p: Problem, cfg: BenchSettings) -> list[dict]:
+    """d cost / d K for a scalar gain, in reverse mode (``jax.grad``: a backward sweep that
+    recomputes every frame) and in forward mode (``jax.jvp`` with the reference built for it),
+    each against the forward simulation."""
     x0s = p.inits(cfg.batch)
 
-    def cost(gain):
+    def cost(gain, ref=p.ref):
         ctrl = p.ctrl.replace(gain=gain)
-        traj = jax.vmap(lambda x: jp.simulate(p.scene, p.dyn, ctrl, x, reference=p.ref,
+        traj = jax.vmap(lambda x: jp.simulate(p.scene, p.dyn, ctrl, x, reference=ref,
                                               config=p.sim))(x0s)  # fmt: skip
         return jnp.mean(traj.x[..., 1] ** 2)
 
     k = jnp.float32(jp.PAPER_GAIN)
+    fref = p.ref.with_autodiff(jp.Autodiff.FORWARD)
+    tangent = lambda k: jax.jvp(lambda kk: cost(kk, fref), (k,), (jnp.ones_like(k),))[1]  # noqa: E731
     # the forward pass compiled on its own, for XLA's memory figure; the smoke run skips that
     # compilation and times the loop the other comparisons already compiled
     fwd = jax.jit(cost).lower(k).compile() if not cfg.quick else None
-    rss_fwd = _peak_rss_gb()
-    grad = jax.jit(jax.grad(cost)).lower(k).compile()
     loop = _loop_fn(p)
     forward = (lambda: jax.block_until_ready(fwd(k))) if fwd is not None else (
         lambda: float(jnp.mean(loop(x0s, k).x[..., 1] ** 2)))  # fmt: skip
+    forward()
+    rss_fwd = _peak_rss_gb()  # each process peak read after its own runs, forward mode last
+    grad = jax.jit(jax.grad(cost)).lower(k).compile()
     t_f, t_g = _alternate(forward, lambda: jax.block_until_ready(grad(k)), cfg.repeats)
-    return [_row(f"closed-loop gradient vs forward, batch {cfg.batch}, {p.sim.n_frames} frames",
-                 t_g, "forward simulation", t_f, 4.0,
-                 xla_peak_gb_forward=_xla_gb(fwd) if fwd is not None else float("nan"),
-                 xla_peak_gb_gradient=_xla_gb(grad), process_peak_rss_gb_after_forward=rss_fwd,
-                 process_peak_rss_gb_after_gradient=_peak_rss_gb())]  # fmt: skip
+    rss_rev = _peak_rss_gb()
+    jvp = jax.jit(tangent).lower(k).compile()
+    t_f2, t_j = _alternate(forward, lambda: jax.block_until_ready(jvp(k)), cfg.repeats)
+    g_rev, g_fwd = float(grad(k)), float(jvp(k))
+    what = f"batch {cfg.batch}, {p.sim.n_frames} frames"
+    return [
+        _row(
+            f"closed-loop gradient vs forward, reverse mode, {what}",
+            t_g,
+            "forward simulation",
+            t_f,
+            4.0,
+            xla_peak_gb_forward=_xla_gb(fwd) if fwd is not None else float("nan"),
+            xla_peak_gb_gradient=_xla_gb(grad),
+            process_peak_rss_gb_after_forward=rss_fwd,
+            process_peak_rss_gb_after_gradient=rss_rev,
+            value=g_rev,
+        ),
+        _row(
+            f"closed-loop gradient vs forward, forward mode (scalar K), {what}",
+            t_j,
+            "forward simulation",
+            t_f2,
+            4.0,
+            xla_peak_gb_gradient=_xla_gb(jvp),
+            process_peak_rss_gb_after_gradient=_peak_rss_gb(),
+            value=g_fwd,
+            # the smoke run's identity network has a zero gradient
+            relative_difference_to_reverse=abs(g_fwd - g_rev) / abs(g_rev) if g_rev else math.nan,
+        ),
+    ]
 
 
 def bench_tuning_step(p: Problem, cfg: BenchSettings) -> list[dict]:
     """One step of ``jaxpix tune`` (its defaults: a scalar gain, 8 episodes of 15 s at 10 fps,
     the learned reference) against the forward simulation of the same episodes: the two
-    compiled functions ``tune`` itself calls."""
+    compiled functions ``tune`` itself calls, the step in forward mode (``tune``'s default for
+    a scalar or PD gain) and in reverse mode."""
     from jaxpix import tuning
 
     n, sim = (2, p.sim) if cfg.quick else (8, jp.SimConfig(duration=15.0, fps=10.0))
     eps = tuning.make_episodes(jp.TRAIN_STREETS, ("red", "blue"), (10.0, 20.0), n,
                                jax.random.key(0), dyn=p.dyn)  # fmt: skip
-    gain = jp.initial_gain("scalar", p.camera)
-    scale = tuning.scales(gain)
-    theta = jax.tree_util.tree_map(lambda g, s: g / s, gain, scale)
     cost, w = tuning.CostConfig(), jnp.ones(len(tuning.TERMS))
-    args = (theta, scale, p.camera, eps, p.ref, p.dyn)
+    rows = []
+    cases = [("scalar", jp.Autodiff.FORWARD), ("scalar", jp.Autodiff.REVERSE),
+             ("pd", jp.Autodiff.FORWARD)]  # fmt: skip
+    for name, mode in cases:
+        gain = jp.initial_gain(name, p.camera)
+        scale = tuning.scales(gain)
+        theta = jax.tree_util.tree_map(lambda g, s: g / s, gain, scale)
+        args = (theta, scale, p.camera, eps, p.ref, p.dyn)
 
-    def step():
-        jax.block_until_ready(tuning._loss_and_grad(*args, w, sim=sim, cost=cost))
+        def forward(args=args):
+            jax.block_until_ready(tuning._loss(*args, sim=sim, cost=cost))
 
-    def forward():
-        jax.block_until_ready(tuning._loss(*args, sim=sim, cost=cost))
+        def step(args=args, mode=mode):
+            jax.block_until_ready(tuning._loss_and_grad(*args, w, sim=sim, cost=cost,
+                                                        autodiff=mode))  # fmt: skip
 
-    t_f, t_g = _alternate(forward, step, cfg.repeats)
-    return [_row(f"tuning step vs its forward simulation, {n} episodes, {sim.n_frames} frames",
-                 t_g, "forward simulation", t_f, 5.0)]  # fmt: skip
+        t_f, t_g = _alternate(forward, step, cfg.repeats)
+        rows.append(_row(f"tuning step vs its forward simulation, {name} gain, {mode} mode, "
+                         f"{n} episodes, {sim.n_frames} frames", t_g, "forward simulation", t_f,
+                         5.0))  # fmt: skip
+    return rows
 
 
 def bench_sweep(p: Problem, cfg: BenchSettings) -> tuple[list[dict], list[dict]]:
@@ -544,7 +585,8 @@ def markdown(r: dict) -> str:
                   "frames_per_s", "fps", "vmapped_fps", "python_fps", "vmapped_trajectories_per_s",
                   "python_trajectories_per_s", "max_state_difference", "xla_peak_gb_forward",
                   "xla_peak_gb_gradient", "process_peak_rss_gb_after_forward",
-                  "process_peak_rss_gb_after_gradient", "growth_exponent")  # fmt: skip
+                  "process_peak_rss_gb_after_gradient", "growth_exponent", "value",
+                  "relative_difference_to_reverse")  # fmt: skip
     notes = []
     for c in r["comparisons"]:
         kv = [f"{k.replace('_', ' ')} {c[k]:.4g}" for k in extra_keys if k in c]

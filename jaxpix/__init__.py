@@ -35,6 +35,7 @@ from jaxpix.gains import (
     load_gain,
     save_gain,
 )
+from jaxpix.layers import Autodiff
 from jaxpix.pretrained import (
     DEFAULT_CHECKPOINT,
     checkpoint_info,
@@ -74,7 +75,9 @@ from jaxpix.tuning import (
     Episodes,
     TuneOptions,
     TuneResult,
+    autodiff_for,
     closed_loop_cost,
+    forward_value_and_grad,
     make_episodes,
     tune,
 )
@@ -111,6 +114,7 @@ __all__ = [
     "SynthConfig",
     "SamplerGrid",
     "Synthesizer",
+    "Autodiff",
     "DEFAULT_CHECKPOINT",
     "checkpoint_info",
     "export_synthesizer",
@@ -167,6 +171,8 @@ __all__ = [
     "TuneResult",
     "make_episodes",
     "closed_loop_cost",
+    "autodiff_for",
+    "forward_value_and_grad",
     "tune",
     # theory
     "SOFResult",

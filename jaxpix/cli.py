@@ -398,6 +398,7 @@ def _cmd_tune(args) -> int:
         grid=args.grid_points,
         plant=args.plant,
         leader_profile=args.leader_profile,
+        autodiff=args.autodiff,
     )
     settings.dynamics()  # a bad plant or profile fails here, before the output directory
     report = run_tune(args.output, settings)
@@ -699,7 +700,9 @@ def _add_export(sub) -> None:
 
 def _add_tune(sub) -> None:
     from jaxpix.gains import GainKind
+    from jaxpix.layers import Autodiff
     from jaxpix.reference import ReferenceKind
+    from jaxpix.tuning import FORWARD_MAX_PARAMS
 
     p = sub.add_parser("tune", help="tune the pixel gain by gradient through the closed loop")
     p.add_argument("--param", choices=_values(GainKind), default="scalar")
@@ -713,6 +716,9 @@ def _add_tune(sub) -> None:
     p.add_argument("--n-test", type=_COUNT, default=16, help="held-out test episodes (16)")
     p.add_argument("--size", type=_SIDE, help="image size with --reference oracle (64)")
     p.add_argument("--grid-points", type=_COUNT, default=9, help="scalar grid-search points (9)")
+    p.add_argument("--autodiff", choices=_values(Autodiff),
+                   help="the gradient's mode (default: forward for at most "
+                        f"{FORWARD_MAX_PARAMS} parameters, else reverse)")  # fmt: skip
     _add_plant(p)
     p.add_argument("--checkpoint", help="synthesizer directory (default: the shipped one)")
     p.add_argument("-o", "--output", default="tune-out", help="output directory")

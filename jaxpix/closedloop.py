@@ -17,7 +17,8 @@ step and located by linear interpolation within that step; in the continuous mod
 event ends the solve. The trajectory reports the flag and the time; states after it stay at
 the collision state.
 ``jax.vmap`` over initial states, streets and leaders gives a batch; ``jax.grad`` through it
-is exact reverse mode.
+is exact reverse mode, and the sampled mode also takes forward mode (``jax.jvp``, with a
+reference built for it: ``reference.with_autodiff(Autodiff.FORWARD)``).
 """
 
 from __future__ import annotations
@@ -233,6 +234,17 @@ def _simulate_continuous(scene, dynamics, controller, reference, x0, config, sol
     return xs, us, hit, jnp.where(hit, t_c, jnp.inf)
 
 
+def default_solver(mode: Mode = Mode.SAMPLED) -> diffrax.Tsit5:
+    """Tsit5; in the sampled mode with its stages in equinox's bounded loop (a scan with a
+    cond per stage), which takes both forward and reverse mode: diffrax's default, a
+    checkpointed loop, carries a custom VJP that refuses forward mode, and its memory saving
+    is nothing for a three-float state inside a frame that is rematerialized anyway. The
+    continuous mode keeps diffrax's default (its solve's own loop refuses forward mode)."""
+    if as_enum(Mode, mode, "simulation mode") is Mode.CONTINUOUS:
+        return diffrax.Tsit5()
+    return diffrax.Tsit5(scan_kind="bounded")
+
+
 def simulate(
     scene: Scene,
     dynamics: CarFollowing,
@@ -249,7 +261,7 @@ def simulate(
 
     ``reference`` maps ``(scene, y, sbar, position)`` to ``(ybar, y0)``; the default is
     ``OracleReference()`` (Problem 1). ``solver`` integrates the ODE between frames with
-    ``config.substeps`` constant steps (default ``diffrax.Tsit5()``). The leader follows
+    ``config.substeps`` constant steps (default ``default_solver()``). The leader follows
     ``dynamics.profile``. Concrete inputs are checked here, then the run is one jitted program
     (``config`` static). Under an outer ``jit``/``vmap``/``grad`` the checks are skipped and the
     run inlines; it vmaps over ``init``, scene and dynamics leaves (the leader profile
@@ -257,7 +269,7 @@ def simulate(
     """
     reference = OracleReference() if reference is None else reference
     config = SimConfig() if config is None else config
-    solver = diffrax.Tsit5() if solver is None else solver
+    solver = default_solver(config.mode) if solver is None else solver
     check_inputs(scene, dynamics, controller, init, config, reference, solver)
     # a solver's settings that are not arrays (diffrax.Tsit5(scan_kind="lax")) are static
     leaves, settings = eqx.partition(solver, eqx.is_array)

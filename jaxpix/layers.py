@@ -3,15 +3,19 @@ one for XLA's CPU backend: small-channel convolutions as fused shifted multiply-
 their own VJPs, transposed convolutions as sub-pixel or phase-stacked convolutions, and the
 1x1-spatial bottleneck layers as dense matrix products. Same parameters, same function
 (tests/test_synthesizer.py); timings in benchmarks/bench_synth_layers.py. Layout NHWC, weights
-HWIO.
+HWIO. The custom VJPs serve reverse mode; ``Autodiff.FORWARD`` builds the same forms without
+them, for forward mode.
 """
 
 from __future__ import annotations
 
+import enum
 import functools
 
 import jax
 import jax.numpy as jnp
+
+from jaxpix.errors import as_enum
 
 # Below this many channel products (in x out) a convolution runs as unrolled shifted
 # multiply-adds that XLA fuses into one pass over the image: XLA's CPU convolution is 3-4x
@@ -21,6 +25,19 @@ import jax.numpy as jnp
 SMALL_CONV = 16
 # From this input size up, a transposed convolution runs phase-stacked, below it sub-pixel.
 PHASES_FROM = 16
+
+
+class Autodiff(enum.StrEnum):
+    """The automatic differentiation the fast forms are built for (the value is the same).
+
+    ``reverse`` (the default): the fast forms carry their own VJPs, fast backward passes for
+    ``grad`` and ``vjp``; JAX refuses ``jvp`` through them. ``forward``: the same forms with
+    JAX's own derivatives, for ``jvp`` and ``jacfwd``: a gain of a few parameters tuned in
+    forward mode costs one tangent pass per parameter, no backward sweep and no stored
+    frames (reverse mode works too, slower)."""
+
+    REVERSE = "reverse"
+    FORWARD = "forward"
 
 
 def _xla_conv(x, w, stride: int, pads):
@@ -106,23 +123,29 @@ def _conv_s1_bwd(pads, res, g):
 _conv_s1.defvjp(_conv_s1_fwd, _conv_s1_bwd)
 
 
-def conv2d(x, w, stride: int, pads, fast: bool = True):
+def conv2d(x, w, stride: int, pads, fast: bool = True, autodiff: Autodiff = Autodiff.REVERSE):
     """Cross-correlation, NHWC, weights (kh, kw, in, out), ``pads`` ((top, bottom), (left,
-    right)); with ``fast``, few channels take the fused multiply-add form, and stride-1
-    layers back-propagate through a forward-layout convolution (``_input_grad``)."""
+    right)); with ``fast``, few channels take the fused multiply-add form, and (for
+    ``Autodiff.REVERSE``) stride-1 layers back-propagate through a forward-layout
+    convolution (``_input_grad``)."""
     pads = tuple((int(a), int(b)) for a, b in pads)
+    reverse = as_enum(Autodiff, autodiff, "autodiff mode") is Autodiff.REVERSE
     if fast and w.shape[2] * w.shape[3] <= SMALL_CONV:
+        if not reverse:
+            return _taps_conv(materialize(x), w, stride, pads)
         return _small_conv(x, w, stride, pads)
-    if fast and stride == 1:
+    if fast and stride == 1 and reverse:
         return _conv_s1(x, w, pads)
     return _xla_conv(x, w, stride, pads)
 
 
-def conv(x, w, b, stride: int, padding: int, fast: bool = True):
+def conv(x, w, b, stride: int, padding: int, fast: bool = True,
+         autodiff: Autodiff = Autodiff.REVERSE):  # fmt: skip
     """Cross-correlation, NHWC, weights (kh, kw, in, out) (PyTorch Conv2d semantics)."""
-    if fast and stride == 2 and padding == 1 and w.shape[:2] == (4, 4) and x.shape[1] >= 4:
+    down = stride == 2 and padding == 1 and w.shape[:2] == (4, 4) and x.shape[1] >= 4
+    if fast and down and as_enum(Autodiff, autodiff, "autodiff mode") is Autodiff.REVERSE:
         return _down_conv(x, w) + b
-    return conv2d(x, w, stride, [(padding, padding)] * 2, fast) + b
+    return conv2d(x, w, stride, [(padding, padding)] * 2, fast, autodiff) + b
 
 
 @jax.custom_vjp
@@ -164,7 +187,7 @@ def conv_transpose_plain(x, w, b):
     return y + b
 
 
-def conv_transpose_subpixel(x, w, b):
+def conv_transpose_subpixel(x, w, b, autodiff: Autodiff = Autodiff.REVERSE):
     """The same map as ``conv_transpose_plain`` as four 2 x 2 convolutions, one per output
     phase. Output row 2m takes input rows m-1, m with kernel rows 3, 1; row 2m+1 takes rows
     m, m+1 with kernel rows 2, 0 (likewise for columns)."""
@@ -176,7 +199,7 @@ def conv_transpose_subpixel(x, w, b):
         for px in (0, 1):
             (ky, pad_y), (kx, pad_x) = taps[py], taps[px]
             k = w[jnp.array(ky)][:, jnp.array(kx)]  # (2, 2, in, out)
-            y = conv2d(x, k, 1, [pad_y, pad_x])
+            y = conv2d(x, k, 1, [pad_y, pad_x], True, autodiff)
             row.append(y)
         phases.append(row)
     # interleave: out[:, 2m + py, 2l + px] = phases[py][px][:, m, l]
@@ -184,7 +207,7 @@ def conv_transpose_subpixel(x, w, b):
     return y.reshape(n, 2 * h, 2 * wd, -1) + b
 
 
-def conv_transpose_phases(x, w, b):
+def conv_transpose_phases(x, w, b, autodiff: Autodiff = Autodiff.REVERSE):
     """The same map as ``conv_transpose_plain`` as one 3 x 3 convolution with four output
     phases stacked along the channels, then depth-to-space: one XLA convolution with 4x the
     output channels, faster than the four 2 x 2 ones at high resolution (an input of 16 x 16
@@ -204,16 +227,16 @@ def conv_transpose_phases(x, w, b):
             cols.append(jnp.concatenate(blocks, axis=-1))  # (in, 4 out), phase-major
         rows.append(jnp.stack(cols))
     k = jnp.stack(rows)  # (3, 3, in, 4 out)
-    y = conv2d(x, k, 1, [(1, 1), (1, 1)])
+    y = conv2d(x, k, 1, [(1, 1), (1, 1)], True, autodiff)
     y = y.reshape(n, h, wd, 2, 2, cout).transpose(0, 1, 3, 2, 4, 5)
     return y.reshape(n, 2 * h, 2 * wd, cout) + b
 
 
-def conv_transpose_fast(x, w, b):
+def conv_transpose_fast(x, w, b, autodiff: Autodiff = Autodiff.REVERSE):
     """``conv_transpose_plain`` in whichever fast form suits the input size."""
     if x.shape[1] >= PHASES_FROM:
-        return conv_transpose_phases(x, w, b)
-    return conv_transpose_subpixel(x, w, b)
+        return conv_transpose_phases(x, w, b, autodiff)
+    return conv_transpose_subpixel(x, w, b, autodiff)
 
 
 def bottleneck_conv_dense(x, w, b):

@@ -17,7 +17,7 @@ from jaxtyping import Array, Float
 
 from jaxpix.camera import Camera
 from jaxpix.errors import as_enum, check_finite
-from jaxpix.layers import materialize
+from jaxpix.layers import Autodiff, materialize
 from jaxpix.renderer import draw_leader, render_background
 from jaxpix.scene import Scene
 from jaxpix.synthesizer import Synthesizer
@@ -39,6 +39,12 @@ class AbstractReference(abc.ABC):
 
     def check(self, camera: Camera) -> Self:
         """Validate concrete settings against ``camera`` (outside jit); returns ``self``."""
+        return self
+
+    def with_autodiff(self, autodiff: Autodiff) -> Self:
+        """The same reference, built for ``autodiff`` (``Autodiff.FORWARD``: ``jax.jvp``
+        through it). A reference without custom derivatives returns itself."""
+        as_enum(Autodiff, autodiff, "autodiff mode")
         return self
 
     @abc.abstractmethod
@@ -88,6 +94,9 @@ class LearnedReference(AbstractReference):
         check_finite("s0", self.s0, "give the background spacing in metres")
         self.synth.check(camera)
         return self
+
+    def with_autodiff(self, autodiff: Autodiff) -> LearnedReference:
+        return self.replace(synth=self.synth.with_autodiff(autodiff))
 
     def _y0(self, y, rendered):
         return rendered() if self.background is BackgroundSource.RENDER else self.synth(y, self.s0)

@@ -20,8 +20,9 @@ XLA-friendly forms of the same linear maps (tests check them against the plain f
 * the encoder's last layer (a 4 x 4 kernel over a zero-padded 2 x 2 map) and the decoder's
   first (1 x 1 -> 2 x 2) touch only four kernel taps: dense matrix products.
 These forms, and the sampler's corner mix, carry custom VJPs, so the fast network and
-``grid_sample`` support reverse mode (grad, vjp) but not forward mode (jvp, jacfwd); the
-network has a plain form for that, ``FlowNet(fast=False)``.
+``grid_sample`` support reverse mode (grad, vjp) but not forward mode (jvp, jacfwd). For
+forward mode, ``Autodiff.FORWARD`` (``Synthesizer.with_autodiff``) keeps the fast forms and
+drops their VJPs; ``FlowNet(fast=False)`` is the plain network.
 Kernels use PyTorch's layouts and semantics (weights ``(kh, kw, in, out)`` here), so the
 authors' weights map one to one.
 """
@@ -41,6 +42,7 @@ from jaxtyping import Array, Float
 
 from jaxpix.errors import JaxpixError, as_enum
 from jaxpix.layers import (
+    Autodiff,
     bottleneck_conv_dense,
     conv,
     conv_transpose_fast,
@@ -125,13 +127,15 @@ class SynthConfig:
 
 class FlowNet(nn.Module):
     """Image (N, S, S, 3) in [0, 1] and sbar (N,) metres -> flow (N, S, S, 2) in [-1, 1].
-    ``fast`` selects the sub-pixel and dense forms (same parameters, same function).
+    ``fast`` selects the sub-pixel and dense forms (same parameters, same function), and
+    ``autodiff`` the derivatives they carry (``Autodiff``).
     ``zero_head`` initialises the last conv to 0: training starts from the identity flow, the
     camera image copied, instead of a random warp (PyTorch's default init everywhere else)."""
 
     config: SynthConfig
     fast: bool = True
     zero_head: bool = True
+    autodiff: Autodiff = Autodiff.REVERSE
 
     def _param(self, name, kh, cin, cout):
         fan_in = kh * kh * cin
@@ -147,13 +151,14 @@ class FlowNet(nn.Module):
     def __call__(self, image: Float[Array, "N S S 3"], sbar: Float[Array, " N"]):
         cfg = self.config
         widths = cfg.widths()
-        x = nn.relu(conv(image, *self._param("enc0", 3, 3, widths[0]), 1, 1, self.fast))
+        ad = as_enum(Autodiff, self.autodiff, "autodiff mode")
+        x = nn.relu(conv(image, *self._param("enc0", 3, 3, widths[0]), 1, 1, self.fast, ad))
         for i in range(cfg.depth):
             w, b = self._param(f"enc{i + 1}", 4, widths[i], widths[i + 1])
             if self.fast and x.shape[1] == 2:
                 x = bottleneck_conv_dense(x, w, b)
             else:
-                x = conv(x, w, b, 2, 1, self.fast)
+                x = conv(x, w, b, 2, 1, self.fast, ad)
             x = nn.relu(x)
         x = jnp.concatenate([x, jnp.reshape(sbar, (-1, 1, 1, 1)).astype(x.dtype)], axis=-1)
         cin = widths[-1] + 1
@@ -162,12 +167,12 @@ class FlowNet(nn.Module):
             if self.fast and x.shape[1] == 1:
                 x = first_deconv_dense(x, w, b)
             elif self.fast:
-                x = conv_transpose_fast(x, w, b)
+                x = conv_transpose_fast(x, w, b, ad)
             else:
                 x = conv_transpose_plain(x, w, b)
             x = nn.relu(x)
             cin = widths[i]
-        return jnp.tanh(conv(x, *self._param("head", 3, widths[0], 2), 1, 1, self.fast))
+        return jnp.tanh(conv(x, *self._param("head", 3, widths[0], 2), 1, 1, self.fast, ad))
 
 
 def count_params(config: SynthConfig) -> int:
@@ -185,11 +190,15 @@ def count_params(config: SynthConfig) -> int:
 # The sampler
 
 
-def grid_sample(image: Float[Array, "H W C"], grid: Float[Array, "H2 W2 2"]):
+def grid_sample(
+    image: Float[Array, "H W C"],
+    grid: Float[Array, "H2 W2 2"],
+    autodiff: Autodiff = Autodiff.REVERSE,
+):
     """Bilinear sampling with PyTorch's ``grid_sample(align_corners=False,
     padding_mode='zeros')`` semantics: ``grid[..., 0]`` is x (columns) and ``grid[..., 1]`` is
     y (rows), both in [-1, 1] across the image's outer pixel edges; samples outside read 0.
-    Differentiable (reverse mode) with respect to the image and the grid.
+    Differentiable with respect to the image and the grid, in the mode ``autodiff`` names.
 
     Each sample reads its 2 x 2 neighbourhood in one gather, from the image zero-padded by a
     pixel and packed so that entry (i, j) holds pixels (i-1..i, j-1..j): a quarter of the
@@ -212,14 +221,17 @@ def grid_sample(image: Float[Array, "H W C"], grid: Float[Array, "H2 W2 2"]):
             xi, yi = x0 + dx, y0 + dy
             inside = (xi >= 0) & (xi <= w - 1) & (yi >= 0) & (yi <= h - 1)
             weights.append(jnp.where(inside, wx * wy, 0.0))
-    return _bilinear(jnp.stack(weights), corners)
+    mix = _bilinear if as_enum(Autodiff, autodiff, "autodiff mode") is Autodiff.REVERSE else _mix
+    return mix(jnp.stack(weights), corners)
 
 
-@jax.custom_vjp
-def _bilinear(weights, corners):
+def _mix(weights, corners):
     """sum_k weights[k] * corners[..., k C : (k + 1) C]: the four corners' mix, (..., C)."""
     c = corners.shape[-1] // 4
     return sum(weights[k][..., None] * corners[..., k * c : (k + 1) * c] for k in range(4))
+
+
+_bilinear = jax.custom_vjp(_mix)
 
 
 def _bilinear_fwd(weights, corners):
@@ -260,9 +272,10 @@ def warp(
     image: Float[Array, "H W 3"],
     flow: Float[Array, "H W 2"],
     grid: SamplerGrid = SamplerGrid.PIXEL_CENTRES,
+    autodiff: Autodiff = Autodiff.REVERSE,
 ):
     """The synthesized view: ``image`` resampled at the identity grid plus ``flow``."""
-    return grid_sample(image, identity_grid(*image.shape[:2], grid) + flow)
+    return grid_sample(image, identity_grid(*image.shape[:2], grid) + flow, autodiff)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -273,10 +286,15 @@ def warp(
 class Synthesizer:
     """I_Syn: a network config (static) and its parameters (leaves). ``synth(image, sbar)``
     maps one camera image (S, S, 3) in [0, 1] and a desired spacing (metres) to the
-    synthesized reference view ŷ̄ (S, S, 3); ``synth.batch`` does (N, S, S, 3), (N,)."""
+    synthesized reference view ŷ̄ (S, S, 3); ``synth.batch`` does (N, S, S, 3), (N,).
+    ``autodiff`` (static) is the differentiation mode its fast layers are built for."""
 
     config: SynthConfig = struct.field(pytree_node=False)
     params: dict
+    autodiff: Autodiff = struct.field(pytree_node=False, default=Autodiff.REVERSE)
+
+    def __post_init__(self):
+        object.__setattr__(self, "autodiff", as_enum(Autodiff, self.autodiff, "autodiff mode"))
 
     @classmethod
     def init(cls, config: SynthConfig, key) -> Synthesizer:
@@ -284,14 +302,19 @@ class Synthesizer:
         x = jnp.zeros((1, config.size, config.size, 3))
         return cls(config, FlowNet(config).init(key, x, jnp.zeros((1,))))
 
+    def with_autodiff(self, autodiff: Autodiff) -> Synthesizer:
+        """The same network, its fast layers built for ``autodiff`` (``Autodiff.FORWARD``
+        for ``jax.jvp`` and ``jax.jacfwd``)."""
+        return self.replace(autodiff=as_enum(Autodiff, autodiff, "autodiff mode"))
+
     def flow(self, images: Float[Array, "N S S 3"], sbar: Float[Array, " N"]):
         """Appearance flow (N, S, S, 2) in normalised image coordinates."""
-        return FlowNet(self.config).apply(self.params, images, sbar)
+        return FlowNet(self.config, autodiff=self.autodiff).apply(self.params, images, sbar)
 
     def batch(self, images: Float[Array, "N S S 3"], sbar: Float[Array, " N"]):
-        grid = self.config.grid
+        grid, ad = self.config.grid, self.autodiff
         images = materialize(images)
-        return jax.vmap(lambda i, f: warp(i, f, grid))(images, self.flow(images, sbar))
+        return jax.vmap(lambda i, f: warp(i, f, grid, ad))(images, self.flow(images, sbar))
 
     def __call__(self, image: Float[Array, "S S 3"], sbar) -> Float[Array, "S S 3"]:
         sbar = jnp.reshape(jnp.asarray(sbar, image.dtype), (1,))
@@ -347,7 +370,7 @@ def widen(synth: Synthesizer, config: SynthConfig, key) -> Synthesizer:
             prev = np.arange(w_new[wi]) % w_old[wi]
             w, b = w[..., prev], b[prev]
         new[f"{name}_w"], new[f"{name}_b"] = jnp.asarray(w), jnp.asarray(b)
-    return Synthesizer(config, {"params": new})
+    return Synthesizer(config, {"params": new}, synth.autodiff)
 
 
 _MOVED = {

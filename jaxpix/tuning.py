@@ -11,6 +11,11 @@ counting). ``tune`` runs optax Adam on the gain's parameters in scaled coordinat
 divided by its natural size, so one learning rate fits a gain of 983 and a mode weight of
 0.1), evaluates a validation batch, stops early, and keeps the best gain; a non-finite
 gradient is diagnosed term by term; a diverging cost stops the run with the last good gain.
+
+The gradient is taken in reverse mode (one backward sweep that recomputes every frame) or in
+forward mode (one tangent pass per parameter, carried along the forward simulation): forward
+mode by default for a gain of at most ``FORWARD_MAX_PARAMS`` parameters (the scalar and the
+PD gains), where it is the cheaper (docs/speed.md).
 """
 
 from __future__ import annotations
@@ -26,17 +31,23 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 from flax import struct
+from jax.flatten_util import ravel_pytree
 from tqdm.auto import tqdm
 
 from jaxpix.camera import Camera
-from jaxpix.closedloop import SimConfig, check_inputs, simulate
+from jaxpix.closedloop import Mode, SimConfig, check_inputs, simulate
 from jaxpix.control import PAPER_GAIN, ErrorKind
 from jaxpix.dynamics import CarFollowing, InitialState
 from jaxpix.errors import JaxpixError, as_enum, concrete
+from jaxpix.layers import Autodiff
 from jaxpix.scene import Scene, get_leader, get_street, stack
 from jaxpix.stability import summarize
 
 TERMS = ("tracking", "speed", "effort", "collision")
+# Up to this many parameters a gain's gradient is taken in forward mode by default: one
+# tangent per parameter rides along the forward pass, against a backward sweep that
+# recomputes every frame (`jaxpix bench`: the gradient rows, docs/speed.md).
+FORWARD_MAX_PARAMS = 2
 
 
 @dataclasses.dataclass(frozen=True)
@@ -135,14 +146,51 @@ def closed_loop_cost(gain, camera, episodes, reference, sim, cost, dyn=None):
     return jnp.sum(terms)
 
 
-@functools.partial(jax.jit, static_argnames=("sim", "cost"))
-def _loss_and_grad(theta, scale, camera, episodes, reference, dyn, weights, sim, cost):
+def autodiff_for(gain, autodiff: Autodiff | str | None = None, sim: SimConfig | None = None):
+    """The differentiation mode (``Autodiff``) for tuning ``gain`` under ``sim``:
+    ``autodiff`` itself, or for ``None`` forward mode up to ``FORWARD_MAX_PARAMS`` parameters
+    and reverse mode above. The continuous mode's diffrax solve takes reverse mode only."""
+    continuous = sim is not None and sim.mode is Mode.CONTINUOUS
+    if autodiff is not None:
+        mode = as_enum(Autodiff, autodiff, "autodiff mode")
+        if mode is Autodiff.FORWARD and continuous:
+            raise JaxpixError(
+                "forward mode needs the sampled simulation mode (the continuous mode's diffrax "
+                "solve takes reverse mode only); use autodiff='reverse' or mode='sampled'"
+            )
+        return mode
+    n = sum(int(np.size(leaf)) for leaf in jax.tree_util.tree_leaves(gain))
+    return Autodiff.FORWARD if n <= FORWARD_MAX_PARAMS and not continuous else Autodiff.REVERSE
+
+
+def forward_value_and_grad(fn, x):
+    """``jax.value_and_grad(fn)(x)`` in forward mode: one ``jax.jvp`` per parameter of the
+    pytree ``x``, vmapped over the basis directions (the value is computed once). ``fn``
+    returns a scalar."""
+    flat, unravel = ravel_pytree(x)
+    f = lambda v: fn(unravel(v))  # noqa: E731
+    out = jax.eval_shape(f, flat)
+    if getattr(out, "shape", None) != ():
+        raise JaxpixError(f"forward_value_and_grad needs a scalar function; this one returns {out}")
+    tangent = lambda t: jax.jvp(f, (flat,), (t,))  # noqa: E731
+    value, grads = jax.vmap(tangent, out_axes=(None, 0))(jnp.eye(flat.size, dtype=flat.dtype))
+    return value, unravel(grads)
+
+
+@functools.partial(jax.jit, static_argnames=("sim", "cost", "autodiff"))
+def _loss_and_grad(theta, scale, camera, episodes, reference, dyn, weights, sim, cost,
+                   autodiff: Autodiff = Autodiff.REVERSE):  # fmt: skip
     # ``weights`` (one per term) lets ``diagnose`` reuse this compilation term by term
+    autodiff = as_enum(Autodiff, autodiff, "autodiff mode")
+    reference = reference.with_autodiff(autodiff)
+
     def loss(th):
         g = jax.tree_util.tree_map(lambda t, s: t * s, th, scale)
         terms, _ = _terms(g, camera, episodes, reference, sim, cost, dyn)
         return jnp.sum(weights * terms)
 
+    if autodiff is Autodiff.FORWARD:
+        return forward_value_and_grad(loss, theta)
     return jax.value_and_grad(loss)(theta)
 
 
@@ -180,14 +228,18 @@ class TuneResult:
 class TuneOptions:
     """How ``tune`` runs: ``steps`` Adam steps of size ``lr`` (in scaled units: each leaf over
     its natural size), a validation every ``eval_every`` steps, and an early stop after
-    ``patience`` validations without improvement."""
+    ``patience`` validations without improvement. ``autodiff``: the gradient's mode
+    (``Autodiff``); ``None`` picks it by the gain's parameter count (``autodiff_for``)."""
 
     steps: int = 50
     lr: float = 0.05
     eval_every: int = 5
     patience: int = 4
+    autodiff: Autodiff | None = None
 
     def __post_init__(self):
+        if self.autodiff is not None:
+            object.__setattr__(self, "autodiff", as_enum(Autodiff, self.autodiff, "autodiff mode"))
         if self.steps < 1 or self.eval_every < 1 or self.patience < 1:
             raise JaxpixError("steps, eval_every and patience must be >= 1")
         if not (math.isfinite(self.lr) and self.lr > 0):
@@ -260,17 +312,18 @@ def tune(
     elif run.bad >= opts.patience:
         stopped, steps = f"early stop at step {run.step}: {early}", 0
     steps_run = 0
+    mode = autodiff_for(gain, opts.autodiff, sim)
     bar = tqdm(total=steps, initial=run.step, desc="tune", unit="step", disable=not progress)
     for step in range(run.step + 1, steps + 1):
         c, g = _loss_and_grad(run.theta, scale, camera, train, reference, dyn,
-                              jnp.ones(len(TERMS)), sim=sim, cost=cost)  # fmt: skip
+                              jnp.ones(len(TERMS)), sim=sim, cost=cost, autodiff=mode)  # fmt: skip
         c = float(c)
         run.first = c if run.first is None else run.first
         if not math.isfinite(c) or c > 1e3 * max(run.first, 1e-9):
             stopped = f"cost diverged at step {step} ({c:.3g}); kept the last good gain"
             break
         if not all(bool(jnp.all(jnp.isfinite(v))) for v in jax.tree_util.tree_leaves(g)):
-            where = diagnose(unscale(run.theta), camera, train, reference, sim, cost, dyn)
+            where = diagnose(unscale(run.theta), camera, train, reference, sim, cost, dyn, mode)
             stopped = f"non-finite gradient at step {step} in {where}; kept the last good gain"
             break
         run.theta, run.opt_state = _adam_update(opt, run.theta, run.opt_state, g)
@@ -362,14 +415,16 @@ def _restore_state(directory, theta, opt_state, meta) -> _Progress | None:
                      history)  # fmt: skip
 
 
-def diagnose(gain, camera, episodes, reference, sim, cost, dyn) -> str:
+def diagnose(gain, camera, episodes, reference, sim, cost, dyn,
+             autodiff: Autodiff = Autodiff.REVERSE) -> str:  # fmt: skip
     """Which cost terms have a non-finite gradient with respect to the gain."""
     ones = jax.tree_util.tree_map(jnp.ones_like, gain)
     bad = []
     for i, name in enumerate(TERMS):
         # the tuning step's own compiled function, with the other terms weighted out
         w = jnp.zeros(len(TERMS)).at[i].set(1.0)
-        _, g = _loss_and_grad(gain, ones, camera, episodes, reference, dyn, w, sim=sim, cost=cost)
+        _, g = _loss_and_grad(gain, ones, camera, episodes, reference, dyn, w, sim=sim, cost=cost,
+                              autodiff=autodiff)  # fmt: skip
         if not all(bool(jnp.all(jnp.isfinite(v))) for v in jax.tree_util.tree_leaves(g)):
             bad.append(name)
     return "the " + (", ".join(bad) if bad else "combined") + " term"

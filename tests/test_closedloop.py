@@ -193,8 +193,10 @@ def _cost(gain, kind="plain"):
 
 
 def test_gradient_wrt_gain_map_matches_finite_differences():
-    """One compilation, two directions: the uniform one (a change of the scalar K, as the map
-    K * 1) and a random one. (The scalar leaf's own gradient: tests/test_learned.py.)"""
+    """Two directions, the uniform one (a change of the scalar K, as the map K * 1) and a
+    random one: reverse mode (one gradient), forward mode (one tangent per direction, the
+    default solver's stage loop included) and central differences agree. (The scalar leaf's
+    own gradient: tests/test_learned.py.)"""
     with jax.enable_x64(True):
         k = jnp.full(CAM.shape, PAPER_GAIN, jnp.float64)
         g = jax.jit(jax.grad(_cost))(k)
@@ -202,10 +204,14 @@ def test_gradient_wrt_gain_map_matches_finite_differences():
         cost = jax.jit(_cost)
         ones = jnp.ones(CAM.shape, jnp.float64)
         direction = jax.random.uniform(jax.random.key(0), CAM.shape, jnp.float64)
-        for d, h in ((ones, 1.0), (direction, 2.0)):  # the scalar gain, then a random map
+        tangents = jax.jit(jax.vmap(lambda d: jax.jvp(_cost, (k,), (d,))[1]))(
+            jnp.stack([ones, direction])
+        )
+        for d, h, t in ((ones, 1.0, tangents[0]), (direction, 2.0, tangents[1])):
             fd = float((cost(k + h * d) - cost(k - h * d)) / (2 * h))
             dd = float(jnp.sum(g * d))
             assert abs(fd) > 0 and abs(dd - fd) <= 0.05 * abs(fd), (dd, fd)
+            assert float(t) == pytest.approx(dd, rel=1e-5)  # float32 scene: not exact
 
 
 def test_sweep_summaries():

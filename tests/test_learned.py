@@ -141,7 +141,8 @@ def test_learned_generalized_force_derivatives_match_finite_differences():
 def test_learned_loop_gain_gradient_matches_finite_differences():
     """The closed-loop gradient of the learned loop (generalized error, moving background, the
     shipped synthesizer), the one gain tuning follows. With the exact |.|'s derivative it was
-    9.8 % off central differences here, and changed when a frame was recomputed."""
+    9.8 % off central differences here, and changed when a frame was recomputed. Forward
+    mode (the synthesizer built for it, ``Autodiff.FORWARD``) gives the same derivative."""
     synth = jp.load_synthesizer()
     cam = jp.Camera(width=synth.config.size, height=synth.config.size)
     scene = jp.Scene(cam, jp.get_street("downtown"), jp.get_leader("red"))
@@ -152,7 +153,7 @@ def test_learned_loop_gain_gradient_matches_finite_differences():
     x0s = jp.InitialState(np.linspace(6.0, 16.0, 8), v, v + np.linspace(2.0, -2.0, 8),
                           np.linspace(0.0, 200.0, 8)).broadcast()  # fmt: skip
 
-    def cost(gain):
+    def cost(gain, ref=ref):
         ctrl = jp.PixelController(gain, "generalized")
         run = lambda x: jp.simulate(scene, dyn, ctrl, x, reference=ref, config=cfg)  # noqa: E731
         return jnp.mean(jax.vmap(run)(x0s).x[..., 1] ** 2)
@@ -162,6 +163,9 @@ def test_learned_loop_gain_gradient_matches_finite_differences():
     c = jax.jit(cost)
     fd = (float(c(k + 2.0)) - float(c(k - 2.0))) / 4.0
     assert g == pytest.approx(fd, rel=2e-3)
+    fref = ref.with_autodiff(jp.Autodiff.FORWARD)
+    t = jax.jit(lambda k: jax.jvp(lambda kk: cost(kk, fref), (k,), (jnp.ones_like(k),))[1])(k)
+    assert float(t) == pytest.approx(g, rel=1e-4)
 
 
 def test_identity_synthesizer_gives_zero_plain_control():
@@ -223,7 +227,9 @@ def test_openloop_identity_equals_copy_baseline():
         _synth(), cases=[case], sbars=(10.0,), s_grid=np.arange(6.0, 16.0, 2.0), progress=False
     )
     (row,) = rows
-    assert row["l1"] == pytest.approx(row["copy_l1"], rel=1e-5) and row["l1"] > 0
+    # equal to the sampler's rounding (which moves with XLA's fused multiply-adds: 1e-5 of
+    # the value at the tests' optimization level); any real warp differs by far more
+    assert row["l1"] == pytest.approx(row["copy_l1"], rel=1e-4) and row["l1"] > 0
     assert row["psnr_db"] == pytest.approx(row["copy_psnr_db"], rel=1e-5)
 
 

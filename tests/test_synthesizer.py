@@ -5,6 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+import jaxpix as jp
 from jaxpix import layers
 from jaxpix import synthesizer as syn
 
@@ -46,8 +47,12 @@ def test_transposed_conv_forms_equal_the_definition():
 
 
 def _same_value_and_gradient(layer, x, w, atol):
-    """``layer(x, w, fast)``: the fast form's value and gradient (through a nonlinear loss)
-    equal the plain XLA form's."""
+    """``layer(x, w, fast, autodiff)``: the fast form's value and gradient (through a
+    nonlinear loss) equal the plain XLA form's, and so does its forward-mode form's
+    directional derivative (``jax.jvp``; the reverse form refuses forward mode). Where the
+    forward-mode form is XLA's own convolution (wide stride-1 layers) that last check
+    compares it with itself; the few-channel taps and the strided layers are the cases with a
+    form of their own."""
     np.testing.assert_allclose(layer(x, w, True), layer(x, w, False), atol=atol)
 
     def grad(fast):
@@ -55,6 +60,15 @@ def _same_value_and_gradient(layer, x, w, atol):
 
     for a, b in zip(grad(True), grad(False), strict=True):
         np.testing.assert_allclose(a, b, atol=atol)
+    dx, dw = jnp.cos(3.0 * x), jnp.sin(2.0 * w)  # a direction that is not the gradient's
+    fwd = lambda a, k: layer(a, k, True, layers.Autodiff.FORWARD)  # noqa: E731
+    value, tangent = jax.jvp(fwd, (x, w), (dx, dw))
+    ref_value, ref_tangent = jax.jvp(lambda a, k: layer(a, k, False), (x, w), (dx, dw))
+    np.testing.assert_allclose(value, ref_value, atol=atol)
+    np.testing.assert_allclose(tangent, ref_tangent, atol=10 * atol)
+    assert float(jnp.abs(ref_tangent).max()) > 0.1
+    with pytest.raises(TypeError, match="custom_vjp"):
+        jax.jvp(lambda a, k: layer(a, k, True), (x, w), (dx, dw))
 
 
 def test_few_channel_conv_equals_xla_conv_with_its_gradient():
@@ -65,7 +79,10 @@ def test_few_channel_conv_equals_xla_conv_with_its_gradient():
         pads = ((1, 0), (1, 1)) if k == 2 else ((1, 1), (1, 1))
         assert cin * cout <= layers.SMALL_CONV  # the fused form is taken
         _same_value_and_gradient(
-            lambda a, k, fast, s=stride, p=pads: layers.conv2d(a, k, s, p, fast), x, w, 1e-4
+            lambda a, k, fast, ad="reverse", s=stride, p=pads: layers.conv2d(a, k, s, p, fast, ad),
+            x,
+            w,
+            1e-4,
         )
 
 
@@ -83,7 +100,7 @@ def test_stride_one_conv_backward_equals_xla_vjp():
         x = jnp.asarray(rng.normal(size=(2, 9, 8, cin)), jnp.float32)
         w = jnp.asarray(rng.normal(size=(kh, kw, cin, cout)), jnp.float32)
         _same_value_and_gradient(
-            lambda a, k, fast, p=pads: layers.conv2d(a, k, 1, p, fast), x, w, 1e-4
+            lambda a, k, fast, ad="reverse", p=pads: layers.conv2d(a, k, 1, p, fast, ad), x, w, 1e-4
         )
 
 
@@ -93,7 +110,10 @@ def test_strided_conv_gradient_through_the_fast_transpose():
         x = jnp.asarray(rng.normal(size=(2, h, h, 3)), jnp.float32)
         w = jnp.asarray(rng.normal(size=(4, 4, 3, 5)), jnp.float32)
         _same_value_and_gradient(
-            lambda a, k, fast: layers.conv(a, k, jnp.zeros(5), 2, 1, fast), x, w, 2e-4
+            lambda a, k, fast, ad="reverse": layers.conv(a, k, jnp.zeros(5), 2, 1, fast, ad),
+            x,
+            w,
+            2e-4,
         )
 
 
@@ -108,16 +128,42 @@ def test_dense_bottleneck_equals_the_strided_conv():
 
 
 def test_fast_network_equals_plain_network():
+    """The fast network against the plain one in value; the synthesizer built for forward
+    mode (network and sampler), its directional derivative (image and parameters together)
+    against the reverse form's gradient (their custom VJPs) projected on the same direction:
+    two independent routes to one number (each layer's forms are checked against the plain
+    layer above)."""
     cfg = syn.SynthConfig(size=16, width_mult=0.25)
     img = jax.random.uniform(jax.random.key(0), (2, 16, 16, 3))
     sbar = jnp.array([10.0, 20.0])
     # a random head: the default zero head would make both outputs 0
     params = syn.FlowNet(cfg, zero_head=False).init(jax.random.key(1), img, sbar)
-    fast = syn.FlowNet(cfg, fast=True).apply(params, img, sbar)
-    plain = syn.FlowNet(cfg, fast=False).apply(params, img, sbar)
-    assert fast.shape == (2, 16, 16, 2) and float(jnp.abs(fast).max()) <= 1.0
-    assert float(jnp.abs(fast).std()) > 1e-3  # a non-trivial flow
-    np.testing.assert_allclose(fast, plain, atol=1e-5)
+    d_img = jax.random.normal(jax.random.key(2), img.shape)
+    keys = iter(jax.random.split(jax.random.key(3), 64))
+    d_params = jax.tree.map(lambda a: jax.random.normal(next(keys), a.shape), params)
+    cot = jax.random.normal(jax.random.key(4), (2, 16, 16, 3))
+
+    @jax.jit
+    def run(params, img, d_params, d_img):
+        flow = syn.FlowNet(cfg).apply(params, img, sbar)
+        plain = syn.FlowNet(cfg, fast=False).apply(params, img, sbar)
+        synth = lambda ad: lambda p, i: syn.Synthesizer(cfg, p, ad).batch(i, sbar)  # noqa: E731
+        view, d_view = jax.jvp(synth("forward"), (params, img), (d_params, d_img))
+        y, vjp = jax.vjp(synth("reverse"), params, img)
+        g_params, g_img = vjp(cot)
+        pairs = zip(jax.tree.leaves(g_params), jax.tree.leaves(d_params), strict=True)
+        projected = sum(jnp.vdot(g, d) for g, d in pairs) + jnp.vdot(g_img, d_img)
+        return flow, plain, view, y, d_view, projected
+
+    flow, plain, view, y, d_view, projected = run(params, img, d_params, d_img)
+    assert flow.shape == (2, 16, 16, 2) and float(jnp.abs(flow).max()) <= 1.0
+    assert float(jnp.abs(flow).std()) > 1e-3  # a non-trivial flow
+    np.testing.assert_allclose(flow, plain, atol=1e-5)
+    np.testing.assert_allclose(view, y, atol=1e-5)
+    assert float(jnp.abs(d_view).max()) > 1e-2
+    np.testing.assert_allclose(projected, jnp.vdot(cot, d_view), rtol=1e-4)
+    with pytest.raises(jp.JaxpixError, match="unknown autodiff mode"):
+        syn.Synthesizer(cfg, params, "sideways")
 
 
 def _grid_sample_loop(image, grid):
@@ -184,6 +230,17 @@ def test_packed_sampler_equals_four_gathers_in_values_and_gradients():
     assert float(jnp.abs(grads[1][0]).max()) > 0 and float(jnp.abs(grads[1][1]).max()) > 0
     for a, b in zip(grads[0], grads[1], strict=True):
         np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-5)
+    # forward mode (the corner mix without its custom VJP) against the four gathers' jvp
+    d_img = jax.random.normal(jax.random.key(11), image.shape)
+    d_grid = jax.random.normal(jax.random.key(12), grid.shape)
+    fwd = lambda i, g: syn.grid_sample(i, g, "forward")  # noqa: E731
+    value, tangent = jax.jvp(fwd, (image, grid), (d_img, d_grid))
+    ref_value, ref_tangent = jax.jvp(_grid_sample_four_gathers, (image, grid), (d_img, d_grid))
+    assert float(jnp.abs(ref_tangent).max()) > 0.1
+    np.testing.assert_allclose(value, ref_value, atol=1e-6)
+    np.testing.assert_allclose(tangent, ref_tangent, rtol=1e-5, atol=1e-5)
+    with pytest.raises(jp.JaxpixError, match="unknown autodiff mode 'sideways'"):
+        syn.grid_sample(image, grid, "sideways")
 
 
 def test_materialize_is_the_exact_identity_and_so_is_its_gradient():

@@ -119,14 +119,17 @@ def test_gain_save_load_and_errors(tmp_path):
 
 # the same shapes and static settings as the CLI test below, so the two share one compilation
 def test_tune_lowers_the_validation_cost_and_keeps_the_best(tmp_path):
-    train = val = _episodes(2, 0)  # the mechanics: descent must show on the same batch
+    # the mechanics: descent must show on the same batch. Seed 1: starts far enough off s̄
+    # for 1.5 s to favour a stronger gain under either threefry mode (seed 0's cost moved by
+    # 0.2 %, and under the classic mode its tuned k went negative)
+    train = val = _episodes(2, 1)
     saved = []
     start = SmoothGain.constant(100.0)  # far too weak: the gradient must raise it
     res = tune(start, CAM, train, val, reference=jp.OracleReference(), sim=SIM, dyn=DYN,
                options=TuneOptions(6, 0.1, 2), on_improve=lambda g, s: saved.append(s),
                progress=False)  # fmt: skip
     v0 = res.history[0]["val_cost"]
-    assert res.best_val < v0 and float(res.gain.k) > 100.0 and saved
+    assert res.best_val < 0.95 * v0 and float(res.gain.k) > 100.0 and saved
     ev = evaluate(res.gain, CAM, val, reference=jp.OracleReference(), sim=SIM, dyn=DYN)
     with pytest.raises(jp.JaxpixError, match="learning rate"):
         TuneOptions(lr=-1.0)
@@ -165,10 +168,11 @@ def test_cli_tune_and_gain_file(tmp_path, capsys):
 
 
 def test_tune_resumes_where_it_stopped(tmp_path):
+    """A scalar gain: ``tune``'s default path for it, forward mode, end to end."""
     train = val = _episodes(2, 0)
     kw = dict(reference=jp.OracleReference(), sim=SIM, dyn=DYN,
               progress=False)  # fmt: skip
-    start = SmoothGain.constant(100.0)
+    start = jp.ScalarGain(jnp.float32(100.0))
     opts = lambda steps, lr=0.1: TuneOptions(steps, lr, eval_every=2)  # noqa: E731
     whole = tune(start, CAM, train, val, options=opts(4), **kw)
     first = tune(start, CAM, train, val, options=opts(2), state_dir=tmp_path / "s", **kw)
@@ -218,3 +222,81 @@ def test_diagnose_names_the_terms_with_a_non_finite_gradient():
     good = diagnose(SmoothGain.constant(100.0), CAM, ep, jp.OracleReference(), SIM, CostConfig(),
                     DYN)  # fmt: skip
     assert good == "the combined term"
+
+
+def _random_synth(size=16, seed=0):
+    """A tiny synthesizer with random weights, drawn in NumPy from the parameter shapes (no
+    compilation; its flow is far from the identity, so both passes matter)."""
+    cfg = jp.SynthConfig(size=size, width_mult=0.25)
+    x = jnp.zeros((1, size, size, 3))
+    shapes = jax.eval_shape(jp.FlowNet(cfg).init, jax.random.key(0), x, jnp.zeros((1,)))
+    rng = np.random.default_rng(seed)
+    params = jax.tree.map(
+        lambda a: (rng.uniform(-1, 1, a.shape) / np.sqrt(np.prod(a.shape[:-1]))).astype(np.float32),
+        shapes,
+    )
+    return jp.Synthesizer(cfg, params)
+
+
+def test_forward_value_and_grad_equals_value_and_grad_and_modes_by_default():
+    """Forward mode over a gain pytree (one tangent per parameter, vmapped) against reverse
+    mode on a function with a known gradient; the mode each gain gets by default. (Forward
+    mode through the loop: tests/test_closedloop.py, and the learned tuning step below.)"""
+    from jaxpix.tuning import autodiff_for
+
+    gain = SmoothGain(jnp.float32(2.0), jnp.arange(4.0).reshape(2, 2), jnp.array([1.0, -1.0, 3.0]))
+
+    def f(g):
+        return g.k**3 + jnp.sum(jnp.sin(g.w) * g.k) + jnp.sum(g.g**2 * jnp.sum(g.w))
+
+    value, grads = jp.forward_value_and_grad(f, gain)
+    ref_value, ref_grads = jax.value_and_grad(f)(gain)
+    assert float(value) == pytest.approx(float(ref_value), rel=1e-6)
+    assert float(grads.k) == pytest.approx(3 * 4.0 + float(jnp.sum(jnp.sin(gain.w))), rel=1e-5)
+    for a, b in zip(jax.tree.leaves(grads), jax.tree.leaves(ref_grads), strict=True):
+        assert a.shape == b.shape
+        np.testing.assert_allclose(a, b, rtol=1e-5)
+    gain2 = PDGain(jnp.float32(300.0), jnp.float32(5.0))
+    assert autodiff_for(gain2) is jp.Autodiff.FORWARD
+    assert autodiff_for(initial_gain("scalar", CAM)) is jp.Autodiff.FORWARD
+    assert autodiff_for(SmoothGain.constant()) is jp.Autodiff.REVERSE
+    assert autodiff_for(gain2, "reverse") is jp.Autodiff.REVERSE
+    with pytest.raises(jp.JaxpixError, match="unknown autodiff mode 'sideways'"):
+        TuneOptions(autodiff="sideways")
+    with pytest.raises(jp.JaxpixError, match="unknown autodiff mode"):
+        jp.OracleReference().with_autodiff("sideways")
+    with pytest.raises(jp.JaxpixError, match="needs a scalar function"):
+        jp.forward_value_and_grad(lambda g: jnp.stack([g.k, g.k]), gain)
+    # the continuous mode's diffrax solve takes reverse mode only
+    cont = jp.SimConfig(duration=1.0, mode="continuous")
+    assert autodiff_for(gain2, None, cont) is jp.Autodiff.REVERSE
+    with pytest.raises(jp.JaxpixError, match="forward mode needs the sampled"):
+        autodiff_for(gain2, "forward", cont)
+    from jaxpix.analysis.tune import TuneSettings
+
+    with pytest.raises(jp.JaxpixError, match="unknown autodiff mode"):
+        TuneSettings(autodiff="sideways")
+
+
+@pytest.mark.slow  # the learned loop in both modes compiles for over a minute
+def test_forward_mode_tuning_step_equals_reverse_mode_through_the_learned_loop():
+    """The tuning step's gradient in forward mode (one tangent per parameter; the network's
+    forms without their custom VJPs) against reverse mode (the custom VJPs), for a PD gain
+    (two parameters) through the learned loop: moving background, generalized error."""
+    from jaxpix.tuning import TERMS, _loss_and_grad, scales
+
+    ref = jp.LearnedReference(_random_synth(), s0=40.0)
+    gain = PDGain(jnp.float32(300.0), jnp.float32(5.0))
+    scale = scales(gain)
+    theta = jax.tree_util.tree_map(lambda g, s: g / s, gain, scale)
+    args = (theta, scale, CAM, _episodes(2, 0), ref, DYN, jnp.ones(len(TERMS)))
+    sim = jp.SimConfig(duration=1.0, fps=10.0)
+    out = {
+        mode: _loss_and_grad(*args, sim=sim, cost=CostConfig(), autodiff=mode)
+        for mode in (jp.Autodiff.FORWARD, jp.Autodiff.REVERSE)
+    }
+    (v_f, g_f), (v_r, g_r) = out[jp.Autodiff.FORWARD], out[jp.Autodiff.REVERSE]
+    np.testing.assert_allclose(v_f, v_r, rtol=1e-6)
+    for name in ("kp", "kd"):
+        a, b = float(getattr(g_f, name)), float(getattr(g_r, name))
+        assert abs(b) > 1e-6 and a == pytest.approx(b, rel=2e-4), (name, a, b)

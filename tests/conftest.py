@@ -1,0 +1,29 @@
+"""Test-session settings: compiling is most of this suite's time.
+
+* XLA's CPU backend generates code at LLVM optimization level 0 (``XLA_FLAGS``, added to
+  the user's unless they set a level): 35-50 % less compile time for the closed loop and
+  its derivatives (the default suite: 378 s against 535 s on this project's 2-core
+  machine). XLA's graph passes are the same; floating-point contraction into fused
+  multiply-adds is not, so results can move in the last bits (tolerances allow it). The
+  programs run slower, which the tests' tiny sizes do not feel.
+* JAX's default, partitionable threefry compiles 3-4x slower on this backend than the
+  classic one (20 parameter draws: 8.6 s against 2.4 s), and nearly every test draws random
+  numbers inside a compiled function. The tests assert properties that hold for any random
+  stream, so they run with the classic one.
+
+Both go through environment variables, so the command-line and multi-process tests' child
+processes inherit them. ``JAXPIX_TEST_XLA_DEFAULTS=1`` runs at JAX's and XLA's defaults (as
+``.ci/run`` runs the slow end-to-end set). The library itself leaves both settings alone.
+"""
+
+import os
+
+if os.environ.get("JAXPIX_TEST_XLA_DEFAULTS") != "1":
+    if "--xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
+        level = "--xla_backend_optimization_level=0"
+        os.environ["XLA_FLAGS"] = " ".join(filter(None, [os.environ.get("XLA_FLAGS"), level]))
+    os.environ.setdefault("JAX_THREEFRY_PARTITIONABLE", "0")
+    import jax
+
+    # the environment variable only counts where jax was not imported yet (a plugin may have)
+    jax.config.update("jax_threefry_partitionable", os.environ["JAX_THREEFRY_PARTITIONABLE"] != "0")
