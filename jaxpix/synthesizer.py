@@ -305,7 +305,7 @@ class Synthesizer:
     def with_autodiff(self, autodiff: Autodiff) -> Synthesizer:
         """The same network, its fast layers built for ``autodiff`` (``Autodiff.FORWARD``
         for ``jax.jvp`` and ``jax.jacfwd``)."""
-        return self.replace(autodiff=as_enum(Autodiff, autodiff, "autodiff mode"))
+        return self.replace(autodiff=autodiff)  # checked by __post_init__
 
     def flow(self, images: Float[Array, "N S S 3"], sbar: Float[Array, " N"]):
         """Appearance flow (N, S, S, 2) in normalised image coordinates."""

@@ -1,11 +1,12 @@
 """Test-session settings: compiling is most of this suite's time.
 
 * XLA's CPU backend generates code at LLVM optimization level 0 (``XLA_FLAGS``, added to
-  the user's unless they set a level): 35-50 % less compile time for the closed loop and
-  its derivatives (the default suite: 378 s against 535 s on this project's 2-core
-  machine). XLA's graph passes are the same; floating-point contraction into fused
-  multiply-adds is not, so results can move in the last bits (tolerances allow it). The
-  programs run slower, which the tests' tiny sizes do not feel.
+  the user's unless they set a level): for a 16 px oracle loop, 49 % less compile time for
+  its forward pass, 38 % for its gradient and 18 % for its forward-mode derivative (the
+  default suite: 378 s against 535 s on this project's 2-core machine). XLA's graph passes
+  are the same; floating-point contraction into fused multiply-adds is not, so results can
+  move in the last bits (tolerances allow it). The programs run slower, which the tests'
+  tiny sizes do not feel.
 * JAX's default, partitionable threefry compiles 3-4x slower on this backend than the
   classic one (20 parameter draws: 8.6 s against 2.4 s), and nearly every test draws random
   numbers inside a compiled function. The tests assert properties that hold for any random
