@@ -71,8 +71,21 @@ def oracle_loops(out: Path, size: int, progress=True) -> dict:
     }
 
 
+def _case(row) -> tuple:
+    return row["street"], row["colour"], float(row["sbar_m"])
+
+
 def loop_columns(learned: dict, oracle: dict) -> dict:
-    """Worst p95 |s_learned - s_oracle| (m) per s̄, collisions and the worst final offset."""
+    """Worst p95 |s_learned - s_oracle| (m) per s̄, per case, and collisions. The two sets of
+    runs must be the same cases in the same order, on the same frame times."""
+    cases = [_case(r) for r in learned["rows"]]
+    if cases != [_case(r) for r in oracle["rows"]] or (
+        np.shape(learned["spacing"]) != np.shape(oracle["spacing"])
+    ):
+        raise jp.JaxpixError(
+            "the learned and oracle Fig. 9 runs are not the same cases and frames; delete the "
+            "stale run directories (fig9_* and oracle_fig9_*) and score the row again"
+        )
     out = {}
     for sbar in (10.0, 20.0):
         idx = [i for i, r in enumerate(learned["rows"]) if r["sbar_m"] == sbar]
@@ -113,6 +126,8 @@ def evaluate_row(name: str, checkpoint, out: Path, oracle: dict, *, quick=False,
     res = {
         "name": name,
         "checkpoint": str(checkpoint) if checkpoint else "shipped",
+        "step": jp.checkpoint_info(checkpoint)["step"],
+        "quick": bool(quick),
         "l1": float(np.mean([r["l1"] for r in img_rows])),
         "psnr_db": float(np.mean([r["psnr_db"] for r in img_rows])),
         "max_du_heldout_N": worst(held, "max_du_N"),
@@ -192,20 +207,32 @@ def run(out_dir, specs, *, quick: bool = False, progress: bool = True) -> list[d
         done = {r["name"]: r for r in json.loads((out / "ablation.json").read_text())}
     rows = []
     for name, checkpoint, minutes, note in specs:
-        if name in done and done[name]["checkpoint"] == (
-            str(checkpoint) if checkpoint else "shipped"
+        # a row is reused only when scored from the same checkpoint (path and step) and at
+        # the same fidelity; rows scored before the step was recorded match on the path
+        prev = done.get(name)
+        step = jp.checkpoint_info(checkpoint)["step"]
+        if (
+            prev is not None
+            and prev["checkpoint"] == (str(checkpoint) if checkpoint else "shipped")
+            and prev.get("quick", False) == quick
+            and prev.get("step", step) == step
         ):
-            rows.append({**done[name], "minutes": minutes, "note": note})
+            rows.append({**prev, "minutes": minutes, "note": note})
             continue
         size = jp.checkpoint_info(checkpoint)["size"]
         if size not in oracles:
             oracles[size] = oracle_loops(out, size, progress)
         row = evaluate_row(name, checkpoint, out, oracles[size], quick=quick, progress=progress)
         rows.append({**row, "minutes": minutes, "note": note})
-        kept = [r for r in done.values() if r["name"] not in {x["name"] for x in rows}]
-        _write(out, rows + kept)  # an interrupted run loses no row
-    _write(out, rows)
+        _write(out, rows + _kept(done, rows))  # an interrupted run loses no row
+    _write(out, rows + _kept(done, rows))
     return rows
+
+
+def _kept(done: dict, rows) -> list[dict]:
+    """The earlier invocations' rows that this one did not score again (kept in the files)."""
+    names = {r["name"] for r in rows}
+    return [r for r in done.values() if r["name"] not in names]
 
 
 def _write(out: Path, rows) -> None:
@@ -220,8 +247,13 @@ def parse_spec(spec: str):
         raise jp.JaxpixError(f"row {spec!r} is not NAME=DIR[:MINUTES[:NOTE]]")
     name, rest = spec.split("=", 1)
     parts = rest.split(":", 2)
+    if not name or not parts[0]:
+        raise jp.JaxpixError(f"row {spec!r} needs a NAME and a DIR: NAME=DIR[:MINUTES[:NOTE]]")
     ckpt = None if parts[0] == "shipped" else parts[0]
-    minutes = float(parts[1]) if len(parts) > 1 and parts[1] else None
+    try:
+        minutes = float(parts[1]) if len(parts) > 1 and parts[1] else None
+    except ValueError:
+        raise jp.JaxpixError(f"row {spec!r}: MINUTES must be a number, got {parts[1]!r}") from None
     return name, ckpt, minutes, parts[2] if len(parts) > 2 else ""
 
 
@@ -231,7 +263,10 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("rows", nargs="+", help="NAME=DIR[:MINUTES[:NOTE]]")
     args = ap.parse_args()
-    rows = run(args.output, [parse_spec(s) for s in args.rows], quick=args.quick)
+    try:
+        rows = run(args.output, [parse_spec(s) for s in args.rows], quick=args.quick)
+    except jp.JaxpixError as err:
+        ap.exit(2, f"error: {err}\n")
     print(markdown(rows))
 
 

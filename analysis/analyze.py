@@ -190,11 +190,13 @@ def _empirical(scene, synth, cfg: AnalyzeSettings, dyn, gain, out: Path, progres
     collided = np.asarray(summ.collided)
     arrays = {f.name: np.asarray(getattr(summ, f.name)) for f in dataclasses.fields(summ)}
     atomic_write(out / "sweep.npz", lambda t: np.savez(t, x0s=x0s, **arrays))
-    alive = ~collided
+    finite = np.asarray(summ.finite)
+    alive = ~collided & finite
     sse = np.abs(np.asarray(summ.steady_state_error_m))
     empirical = {
         "runs": int(len(x0s)),
         "collisions": int(collided.sum()),
+        "non_finite_runs": int((~finite).sum()),
         "ultimate_bound": float(np.asarray(summ.ultimate_bound_state)[alive].max())
         if alive.any()
         else None,
@@ -202,7 +204,8 @@ def _empirical(scene, synth, cfg: AnalyzeSettings, dyn, gain, out: Path, progres
     }
     if empirical["ultimate_bound"] is None:
         empirical["message"] = (
-            "every run collided: no ultimate bound; shrink the initial region or lower the gain"
+            "every run collided or left the floats: no ultimate bound; shrink the initial "
+            "region or lower the gain"
         )
     return summ, x0s, empirical
 

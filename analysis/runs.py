@@ -181,10 +181,12 @@ def sweep_run(
     per = summary_dict(summ)
     bound = np.asarray(summ.ultimate_bound_m).reshape(grid)
     collided = np.asarray(summ.collided).reshape(grid)
-    ok = ~collided
+    finite = np.asarray(summ.finite).reshape(grid)
+    ok = ~collided & finite
     aggregate = {
         "runs": len(inits),
         "collisions": int(collided.sum()),
+        "non_finite_runs": int((~finite).sum()),
         "min_spacing_m": float(np.min(summ.min_spacing_m)),
         "ultimate_bound_m_max": float(bound[ok].max()) if ok.any() else None,
         "ultimate_bound_m_median": float(np.median(bound[ok])) if ok.any() else None,

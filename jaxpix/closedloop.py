@@ -27,6 +27,7 @@ import dataclasses
 import enum
 import functools
 import math
+import numbers
 
 import diffrax
 import equinox as eqx
@@ -60,7 +61,9 @@ class CameraMotion(enum.StrEnum):
 class SimConfig:
     """Static settings of a run (hashable: pass as a static argument to jit).
 
-    duration: seconds; fps: camera frames per second (the paper's runs: about 40);
+    duration: seconds; fps: camera frames per second (the paper's runs: about 40): the run
+    has ``n_frames = round(duration * fps)`` frames, ``dt = duration / n_frames`` s apart (1/fps
+    when duration x fps is whole);
     mode: ``"sampled"`` or ``"continuous"``; background: ``"moving"`` (the camera advances with
     the follower) or ``"frozen"`` (the camera stays at its initial position); s_min: metres,
     a collision below; substeps: ODE steps per frame interval.
@@ -82,8 +85,12 @@ class SimConfig:
             raise JaxpixError(f"duration must be > 0 seconds, got {self.duration!r}")
         if not self.s_min > 0:
             raise JaxpixError(f"s_min must be > 0 metres, got {self.s_min!r}")
-        if int(self.substeps) < 1:
+        # a whole number: the frame interval is split into that many equal steps
+        if isinstance(self.substeps, bool) or not isinstance(self.substeps, numbers.Integral):
+            raise JaxpixError(f"substeps must be a whole number >= 1, got {self.substeps!r}")
+        if self.substeps < 1:
             raise JaxpixError(f"substeps must be >= 1, got {self.substeps!r}")
+        object.__setattr__(self, "substeps", int(self.substeps))
 
     @property
     def n_frames(self) -> int:

@@ -178,8 +178,9 @@ class PDController(AbstractController):
     """A proportional pixel gain plus a derivative term on the frame-to-frame change of the
     error image: ``u = force_max * mean(kp e_k + kd (e_k - e_{k-1}) / dt)``, the paper's "loop
     on the speed" with one frame of memory. ``kp`` as ``PixelController.gain``; ``kd`` a scalar
-    in throttle seconds. The memory is the previous error image; on the first frame it is the
-    frame's own, so there is no derivative kick at t = 0."""
+    in throttle seconds. The memory is the previous frame's mean error (a scalar ``kd`` makes
+    ``mean(kd (e_k - e_{k-1})) = kd (mean e_k - mean e_{k-1})``, so no image is carried); on the
+    first frame it is the frame's own, so there is no derivative kick at t = 0."""
 
     stateful: ClassVar[bool] = True
 
@@ -198,15 +199,16 @@ class PDController(AbstractController):
         return self
 
     def init(self, obs: Observation):
-        return error_image(self.kind, obs.ybar, obs.y, obs.y0)
+        return jnp.mean(error_image(self.kind, obs.ybar, obs.y, obs.y0))
 
     def step(self, state, obs: Observation):
         e = error_image(self.kind, obs.ybar, obs.y, obs.y0)
+        e_mean = jnp.mean(e)
         u = (
             force_error(obs.force_max, self.kp, e)
-            + force_error(obs.force_max, self.kd, e - state) / obs.dt
+            + obs.force_max * self.kd * (e_mean - state) / obs.dt
         )
-        return u, e
+        return u, e_mean
 
 
 @struct.dataclass

@@ -121,9 +121,14 @@ def control_curves(
     if not cases:
         raise JaxpixError("control_curves needs at least one case")
     s_grid = np.arange(4.0, 80.0 + 1e-9, 0.5) if s_grid is None else np.asarray(s_grid, float)
-    if s_grid.ndim != 1 or s_grid.size < 3 or not np.all(s_grid > 0):
-        raise JaxpixError("s_grid must be a 1-D grid of at least 3 positive spacings (metres)")
+    if (s_grid.ndim != 1 or s_grid.size < 3 or not np.all(np.isfinite(s_grid))
+            or not np.all(s_grid > 0) or not np.all(np.diff(s_grid) > 0)):  # fmt: skip
+        raise JaxpixError(
+            "s_grid must be a 1-D increasing grid of at least 3 finite positive spacings (metres)"
+        )
     sbars = np.asarray(sbars, float)
+    if sbars.ndim != 1 or sbars.size == 0 or not np.all(np.isfinite(sbars) & (sbars > 0)):
+        raise JaxpixError("sbars must be a non-empty 1-D list of desired spacings > 0 metres")
     camera = Camera(width=synth.config.size, height=synth.config.size)
     dyn = CarFollowing() if dynamics is None else dynamics
     run = _program(camera, gain, float(s0), float(dyn.force_max))
@@ -176,6 +181,9 @@ def epsilon2(curves: ControlCurves, kind: str, x2_range=None) -> float:
         if not sel.any():
             raise JaxpixError(f"no grid spacing has x2 in {x2_range}; widen the range or grid")
         du = np.where(sel[None], du, 0.0)
+    if not np.all(np.isfinite(du)):
+        raise JaxpixError("the control curves have non-finite forces: ε2 is undefined; check "
+                          "the synthesizer checkpoint")  # fmt: skip
     return float(du.max())
 
 

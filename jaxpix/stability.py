@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
+import warnings
 
 import jax
 import jax.numpy as jnp
@@ -40,10 +41,23 @@ class Summary:
     min_spacing_m: Float[Array, ""]  # the closest the follower came, over the whole run
     collided: Bool[Array, ""]
     t_collision: Float[Array, ""]
+    # False when the state left the floats (a NaN or inf): the other figures are meaningless,
+    # and a NaN spacing would otherwise read as "no collision"
+    finite: Bool[Array, ""]
+
+
+def check_summary_settings(tail: float, band: float) -> None:
+    """``tail``: the fraction of the horizon the steady state is taken over, in (0, 1];
+    ``band``: the settling band in metres, > 0."""
+    if not (isinstance(tail, int | float) and 0 < tail <= 1):
+        raise JaxpixError(f"tail must be a fraction of the horizon in (0, 1], got {tail!r}")
+    if not (isinstance(band, int | float) and math.isfinite(band) and band > 0):
+        raise JaxpixError(f"band must be a settling band > 0 metres, got {band!r}")
 
 
 def summarize(traj: Trajectory, sbar, *, tail: float = 0.25, band: float = 0.5) -> Summary:
-    """Figures of a trajectory (jittable and vmappable)."""
+    """Figures of a trajectory (jittable and vmappable; ``tail`` and ``band`` static)."""
+    check_summary_settings(tail, band)
     n = traj.t.shape[-1]
     k0 = min(n - 1, int(math.floor((1.0 - tail) * (n - 1))))
     s, x2, x3 = traj.spacing, traj.x[..., 1], traj.x[..., 2]
@@ -64,6 +78,7 @@ def summarize(traj: Trajectory, sbar, *, tail: float = 0.25, band: float = 0.5) 
         min_spacing_m=jnp.min(s),
         collided=traj.collided,
         t_collision=traj.t_collision,
+        finite=jnp.all(jnp.isfinite(traj.x)),
     )
 
 
@@ -135,10 +150,12 @@ def sweep(
     progress: bool = True,
 ) -> Summary:
     """Summaries of closed-loop runs from each of the ``N`` physical initial states ``inits``
-    (``initial_grid``), batched with vmap and sharded over all devices along the batch.
+    (``initial_grid``), batched with vmap and sharded over all devices along the batch. Runs
+    whose states became non-finite are flagged (``Summary.finite``) and warned about.
     ``chunk`` runs per device per call (the progress bar advances per call); N need not divide
     by the device count (the last call is padded)."""
     config = SimConfig() if config is None else config
+    check_summary_settings(tail, band)
     if not (isinstance(chunk, int) and chunk >= 1):
         raise JaxpixError(f"chunk must be an integer >= 1 runs per device, got {chunk!r}")
     rows = _as_rows(inits)
@@ -179,7 +196,16 @@ def sweep(
     order = np.argsort(index[keep], kind="stable")
     if not np.array_equal(index[keep][order], np.arange(n)):
         raise JaxpixError("the processes' shares of the sweep do not cover its runs exactly once")
-    return jax.tree_util.tree_unflatten(treedef, [v[keep][order] for v in values])
+    summary = jax.tree_util.tree_unflatten(treedef, [v[keep][order] for v in values])
+    bad = int(np.sum(~np.asarray(summary.finite)))
+    if bad:
+        warnings.warn(
+            f"{bad} of {n} sweep runs left the floats (NaN or inf states; Summary.finite is "
+            "False for them): their figures are meaningless; check the gain, solver and substeps",
+            RuntimeWarning,
+            stacklevel=2,
+        )
+    return summary
 
 
 def _local_share(leaves) -> tuple[np.ndarray, list[np.ndarray]]:

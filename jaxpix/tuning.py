@@ -291,10 +291,10 @@ def tune(
         names = ", ".join(f"{k}=" for k in moved)
         raise JaxpixError(f"tune({names}...) moved into options=TuneOptions({names}...)")
     cost, dyn, opts = cost or CostConfig(), dyn or CarFollowing(), options or TuneOptions()
-    for ep in (train, val):
+    scene = Scene(camera, get_street("downtown"), get_leader("red"))
+    for ep in (train, val):  # both sets' starts, on the settings every episode shares
         check_episodes(ep, dyn)
-    check_inputs(Scene(camera, get_street("downtown"), get_leader("red")), dyn,
-                 gain.controller(camera, cost.kind), train.init, sim, reference)  # fmt: skip
+        check_inputs(scene, dyn, gain.controller(camera, cost.kind), ep.init, sim, reference)
     scale = scales(gain)
     unscale = lambda th: jax.tree_util.tree_map(lambda t, s: t * s, th, scale)  # noqa: E731
     opt = optax.adam(opts.lr)
@@ -333,7 +333,10 @@ def tune(
         entry = {"step": step, "cost": c}
         run.history.append(entry)
         if step % opts.eval_every == 0 or step == steps:
-            _validate(run, entry, val_loss, on_improve, unscale)
+            if not _validate(run, entry, val_loss, on_improve, unscale):
+                stopped = (f"validation cost not finite at step {step} ({entry['val_cost']}); "
+                           "kept the last good gain")  # fmt: skip
+                break
             if state_dir is not None:
                 _save_state(state_dir, run, meta)
             if run.bad >= opts.patience:
@@ -357,16 +360,20 @@ def _start(gain, scale, opt, val_loss, state_dir, meta) -> _Progress:
     return _Progress(theta, opt_state, theta, best_val, 0, None, 0, history)
 
 
-def _validate(run: _Progress, entry: dict, val_loss, on_improve, unscale) -> None:
-    """The validation cost into ``entry``; a new best is kept (and passed to ``on_improve``)."""
+def _validate(run: _Progress, entry: dict, val_loss, on_improve, unscale) -> bool:
+    """The validation cost into ``entry``; a new best is kept (and passed to ``on_improve``).
+    False when the cost is not finite (the run must stop: it is no evidence either way)."""
     v = val_loss(run.theta)
     entry["val_cost"] = v
+    if not math.isfinite(v):
+        return False
     if v < run.best_val:
         run.best_val, run.best, run.bad = v, run.theta, 0
         if on_improve is not None:
             on_improve(unscale(run.best), run.step)
     else:
         run.bad += 1
+    return True
 
 
 @functools.partial(jax.jit, static_argnums=0)
@@ -438,11 +445,12 @@ def evaluate(gain, camera, episodes, *, reference, sim, cost=None, dyn=None) -> 
 
     terms, s = _evaluate_run(gain, camera, episodes, reference, dyn, sim=sim, cost=cost)
     col = np.asarray(s.collided)
-    ok = ~col
+    finite = np.asarray(s.finite)
+    ok = ~col & finite
 
-    def mean(a):
+    def mean(a):  # over the runs that neither collided nor left the floats
         a = np.asarray(a)[ok]
-        a = a[np.isfinite(a)]
+        a = a[np.isfinite(a)]  # a settling time is inf when the run never settled
         return float(a.mean()) if a.size else None
 
     return {
@@ -456,5 +464,6 @@ def evaluate(gain, camera, episodes, *, reference, sim, cost=None, dyn=None) -> 
         "overshoot_m": mean(s.overshoot_m),
         "ultimate_bound_m": mean(s.ultimate_bound_m),
         "collisions": int(col.sum()),
+        "non_finite_runs": int((~finite).sum()),
         "runs": int(col.size),
     }

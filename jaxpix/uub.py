@@ -45,6 +45,18 @@ def bound_terms(x2g, u_star, eps2, m2, alpha2, w3):
     return phi, V
 
 
+def _floor(d, big) -> float | None:
+    """The distance (m) from which |u*| >= ε2 holds at every grid point further out, on one
+    side of x2 = 0 (``d``: the side's |x2|; ``big``: |u*| >= ε2 there); None when the
+    outermost point is below ε2. Not the first crossing: u* need not be monotone (A4)."""
+    order = np.argsort(d)
+    d, big = d[order], big[order]
+    if d.size == 0 or not big[-1]:
+        return None
+    small = np.flatnonzero(~big)
+    return float(d[small[-1] + 1] if small.size else d[0])
+
+
 def theorem2(
     x2,
     u_star,
@@ -61,6 +73,15 @@ def theorem2(
     of w3 / (m2/α2)^2 scanned (all > 1)."""
     x2 = np.asarray(x2, float)
     u_star = np.asarray(u_star, float)
+    if u_star.shape != x2.shape:
+        raise JaxpixError(
+            f"u_star has shape {u_star.shape} but x2 has {x2.shape}: give one force (N) per x2"
+        )
+    for name, v in (("m2", m2), ("alpha2", alpha2), ("x3_max", x3_max)):
+        if not (np.isfinite(v) and v > 0):
+            raise JaxpixError(f"{name} must be finite and > 0, got {v!r}")
+    if not (isinstance(n3, int) and n3 >= 3):
+        raise JaxpixError(f"n3 must be a whole number of x3 grid points >= 3, got {n3!r}")
     order = np.argsort(x2)
     x2, u_star = x2[order], u_star[order]
     if x2.ndim != 1 or x2.size < 5 or not (x2[0] < 0 < x2[-1]):
@@ -70,6 +91,8 @@ def theorem2(
     if not np.all(np.isfinite(u_star)):
         raise JaxpixError("u_star has non-finite values; check the error curves")
     kappas = np.geomspace(1.05, 400.0, 40) if kappas is None else np.asarray(kappas, float)
+    if kappas.ndim != 1 or kappas.size == 0 or not np.all(np.isfinite(kappas)):
+        raise JaxpixError("kappas must be a non-empty 1-D list of finite values > 1")
     if np.any(kappas <= 1):
         raise JaxpixError("every kappa = w3 / (m2/α2)^2 must exceed 1 (Theorem 2's condition)")
     x3 = np.linspace(-x3_max, x3_max, n3)
@@ -100,9 +123,7 @@ def theorem2(
     w3 = best["w3"]
     # floors no choice of weights beats: |x3| >= ε2/α2 (kappa -> inf) and |u*(x2)| >= ε2
     big = np.abs(u_star) >= eps2
-    pos, neg = x2 > 0, x2 < 0
-    x2_pos = float(x2[pos & big].min()) if (pos & big).any() else None
-    x2_neg = float(-x2[neg & big].max()) if (neg & big).any() else None
+    x2_pos, x2_neg = _floor(x2[x2 > 0], big[x2 > 0]), _floor(-x2[x2 < 0], big[x2 < 0])
     return {
         "x3_floor_mps": float(eps2 / alpha2),
         "x2_floor_m": [x2_neg, x2_pos],

@@ -262,6 +262,10 @@ def test_sweep_summaries():
         (lambda: SimConfig(mode="euler"), "mode"),
         (lambda: SimConfig(fps=0.0), "frame rate"),
         (lambda: SimConfig(background="wavy"), "background"),
+        (lambda: SimConfig(substeps=1.5), "whole number"),
+        (lambda: SimConfig(substeps=0), "substeps"),
+        (lambda: summarize(_hand_trajectory([10.0] * 4), 10.0, tail=1.5), "tail"),
+        (lambda: summarize(_hand_trajectory([10.0] * 4), 10.0, band=0.0), "band"),
         (lambda: sim(SCENE, CarFollowing(), PixelController(), jnp.zeros(4)), "InitialState"),
         (lambda: sim(SCENE, CarFollowing(), PixelController(), jp.InitialState(0.5)), "s_min"),
         (lambda: CarFollowing().state(10.0), "InitialState"),
@@ -394,6 +398,10 @@ def test_summarize_on_hand_computed_trajectories():
     assert not np.isfinite(float(out.settling_time_s))
     out = summarize(_hand_trajectory([10.0] * 8, collided=True), 10.0)
     assert not np.isfinite(float(out.settling_time_s)) and float(out.overshoot_m) == 0.0
+    assert bool(out.finite)
+    # a run whose state became NaN is flagged, where its NaN spacing reads as "no collision"
+    out = summarize(_hand_trajectory([10.0, 9.0, np.nan, np.nan]), 10.0)
+    assert not bool(out.finite) and not bool(out.collided)
 
 
 @struct.dataclass

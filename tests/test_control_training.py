@@ -225,6 +225,11 @@ def test_a_synthesizer_that_copies_its_input_has_the_known_curve():
     np.testing.assert_allclose(curves.star["generalized"][:, 0, at], 0.0, atol=0.1)
     np.testing.assert_allclose(curves.star["plain"][:, 0, at], 0.0, atol=0.1)
     assert np.abs(curves.star["generalized"]).max() > 1000
+    # bad grids are refused before anything runs (np.interp would misread a descending one)
+    for bad_s, bad_sbars, match in ((s[::-1], (10.0,), "increasing"), (s, (), "sbars"),
+                                    (s, (np.nan,), "sbars")):  # fmt: skip
+        with pytest.raises(jp.JaxpixError, match=match):
+            control_curves(synth, cases, bad_sbars, bad_s)
 
 
 # -- the sampler's identity grid -------------------------------------------------------------
@@ -383,3 +388,22 @@ def test_closed_loop_cost_gradient_matches_finite_differences():
     assert float(terms["force"]) <= 4e-6 < unclipped
     with pytest.raises(jp.JaxpixError, match="u_clip"):
         LoopConfig(u_clip=0.0)
+
+
+def test_ablation_refuses_bad_rows_and_mismatched_runs():
+    from jaxpix.analysis import ablation
+
+    assert ablation.parse_spec("B3=runs/b3:77:note") == ("B3", "runs/b3", 77.0, "note")
+    for bad in ("B3", "=runs/b3", "B3=", "B3=runs/b3:soon"):
+        with pytest.raises(jp.JaxpixError, match="row"):
+            ablation.parse_spec(bad)
+    rows = [{"street": "harbour", "colour": "red", "sbar_m": s, "collided": False}
+            for s in (10.0, 20.0)]  # fmt: skip
+    runs = {"rows": rows, "spacing": np.zeros((2, 5))}
+    cols = ablation.loop_columns(runs, {"rows": rows, "spacing": np.ones((2, 5))})
+    assert cols["p95_vs_oracle_10_m"] == pytest.approx(1.0) and cols["collisions"] == 0
+    swapped = {"rows": rows[::-1], "spacing": np.ones((2, 5))}
+    shorter = {"rows": rows, "spacing": np.ones((2, 4))}
+    for oracle in (swapped, shorter):
+        with pytest.raises(jp.JaxpixError, match="not the same cases"):
+            ablation.loop_columns(runs, oracle)

@@ -84,6 +84,24 @@ def test_theorem2_radius_and_bound():
     assert not huge["established"] and huge["ultimate_bound"] is None
     with pytest.raises(jp.JaxpixError, match="both sides of 0"):
         theorem2(np.linspace(1, 5, 9), np.ones(9), 1.0, m2=m2, alpha2=alpha2)
+    for kwargs, match in (({"m2": -1.0}, "m2"), ({"kappas": []}, "kappas"), ({"n3": 2.5}, "n3")):
+        with pytest.raises(jp.JaxpixError, match=match):
+            theorem2(x2, 500.0 * x2, 1.0, **{"m2": m2, "alpha2": alpha2, **kwargs})
+    with pytest.raises(jp.JaxpixError, match="one force"):
+        theorem2(x2, np.ones(5), 1.0, m2=m2, alpha2=alpha2)
+
+
+def test_theorem2_floor_is_where_u_star_stays_above_eps2():
+    """|u*| >= ε2 from the floor outward, not from the first crossing: u* = 500 x2 with a dip
+    below ε2 = 1000 N at 4-6 m on the positive side; beyond 2 m on the negative side."""
+    x2 = np.linspace(-10, 10, 81)  # every 0.25 m
+    u = 500.0 * x2
+    dip = (x2 >= 4.0) & (x2 <= 6.0)
+    u[dip] = 100.0
+    fl = theorem2(x2, u, 1000.0, m2=1500.0, alpha2=60.0)["x2_floor_m"]
+    assert fl == [pytest.approx(2.0), pytest.approx(6.25)]
+    u[-1] = 0.0  # below ε2 at the edge: no floor on that side
+    assert theorem2(x2, u, 1000.0, m2=1500.0, alpha2=60.0)["x2_floor_m"][1] is None
 
 
 def _curves(norm_fn, sum_sign=1.0):

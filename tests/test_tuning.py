@@ -300,3 +300,15 @@ def test_forward_mode_tuning_step_equals_reverse_mode_through_the_learned_loop()
     for name in ("kp", "kd"):
         a, b = float(getattr(g_f, name)), float(getattr(g_r, name))
         assert abs(b) > 1e-6 and a == pytest.approx(b, rel=2e-4), (name, a, b)
+
+
+def test_a_non_finite_validation_cost_stops_the_run_and_keeps_the_best():
+    from jaxpix.tuning import _Progress, _validate
+
+    run = _Progress(1.0, None, 0.5, 2.0, 0, 3.0, 4, [])
+    seen = []
+    entry = {"step": 4}
+    assert not _validate(run, entry, lambda th: float("nan"), seen.append, lambda t: t)
+    assert run.best == 0.5 and run.best_val == 2.0 and run.bad == 0 and not seen
+    assert _validate(run, {"step": 5}, lambda th: 1.0, lambda g, s: seen.append(g), lambda t: t)
+    assert run.best == 1.0 and run.best_val == 1.0 and seen == [1.0]
