@@ -31,6 +31,8 @@ from jaxpix.train.trainer import init_state, l1_loss, make_train_step
 CONFIGS = {
     "paper": SynthConfig(size=128, width_mult=1.0, name="paper"),
     "default": SynthConfig(size=64, width_mult=0.25, name="default"),
+    # the default widths at the paper's resolution (issue 13's 128 px rows)
+    "default-128": SynthConfig(size=128, width_mult=0.25, name="default-128"),
     "tiny": SynthConfig(size=16, width_mult=0.25, name="tiny"),
 }
 
