@@ -214,7 +214,7 @@ def _comparison(theory: dict, empirical: dict) -> str:
     """One sentence: the empirical bound against the theorem's."""
     theo_b, emp_b = theory["ultimate_bound"], empirical["ultimate_bound"]
     if emp_b is None:
-        return "no empirical bound (every run collided)"
+        return "no empirical bound (every run collided or left the floats)"
     if theo_b is not None:
         return f"empirical {emp_b:.2f} {'<=' if emp_b <= theo_b else '>'} theoretical {theo_b:.2f}"
     fl = theory["x2_floor_m"]
@@ -308,11 +308,11 @@ def _plot_uub(curves, u_star, theory, x0s, summ, dyn, path):
         if r is not None:
             ax.plot(r * np.cos(t), r * np.sin(t), style, label=f"{lbl}: {r:.2f}")
     ub = np.asarray(summ.ultimate_bound_state)
-    col = np.asarray(summ.collided)
-    sc = ax.scatter(x0s[:, 1], x0s[:, 2], c=np.where(col, np.nan, ub), s=18, cmap="viridis")
+    ok = ~np.asarray(summ.collided) & np.asarray(summ.finite)
+    sc = ax.scatter(x0s[:, 1], x0s[:, 2], c=np.where(ok, ub, np.nan), s=18, cmap="viridis")
     fig.colorbar(sc, label="empirical tail sup ||(x2, x3)|| per initial state")
-    if (~col).any():
-        e = float(ub[~col].max())
+    if ok.any():
+        e = float(ub[ok].max())
         ax.plot(e * np.cos(t), e * np.sin(t), "g-", label=f"empirical ultimate bound: {e:.2f}")
     ax.set_xlim(x2[0], x2[-1])
     ax.set_ylim(-15, 15)

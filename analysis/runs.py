@@ -187,7 +187,9 @@ def sweep_run(
         "runs": len(inits),
         "collisions": int(collided.sum()),
         "non_finite_runs": int((~finite).sum()),
-        "min_spacing_m": float(np.min(summ.min_spacing_m)),
+        "min_spacing_m": float(np.min(np.asarray(summ.min_spacing_m)[finite.ravel()]))
+        if finite.any()
+        else None,
         "ultimate_bound_m_max": float(bound[ok].max()) if ok.any() else None,
         "ultimate_bound_m_median": float(np.median(bound[ok])) if ok.any() else None,
         "wall_time_s": wall,

@@ -159,10 +159,10 @@ def _plot_map(gain, camera, path):
 
 def markdown(report: dict) -> str:
     keys = ("cost", "abs_steady_state_error_m", "settling_time_s", "overshoot_m",
-            "ultimate_bound_m", "collisions")  # fmt: skip
+            "ultimate_bound_m", "collisions", "non_finite_runs")  # fmt: skip
     lines = ["| gain | " + " | ".join(keys) + " |", "|---|" + "---|" * len(keys)]
     for name, row in report["table"].items():
-        cells = ["none" if row[k] is None else f"{row[k]:.3g}" for k in keys]
+        cells = ["none" if row.get(k) is None else f"{row[k]:.3g}" for k in keys]
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
+import numbers
 import warnings
 
 import jax
@@ -49,9 +50,10 @@ class Summary:
 def check_summary_settings(tail: float, band: float) -> None:
     """``tail``: the fraction of the horizon the steady state is taken over, in (0, 1];
     ``band``: the settling band in metres, > 0."""
-    if not (isinstance(tail, int | float) and 0 < tail <= 1):
+    real = lambda v: isinstance(v, numbers.Real) and not isinstance(v, bool)  # noqa: E731
+    if not (real(tail) and 0 < tail <= 1):
         raise JaxpixError(f"tail must be a fraction of the horizon in (0, 1], got {tail!r}")
-    if not (isinstance(band, int | float) and math.isfinite(band) and band > 0):
+    if not (real(band) and math.isfinite(band) and band > 0):
         raise JaxpixError(f"band must be a settling band > 0 metres, got {band!r}")
 
 

@@ -399,9 +399,24 @@ def test_summarize_on_hand_computed_trajectories():
     out = summarize(_hand_trajectory([10.0] * 8, collided=True), 10.0)
     assert not np.isfinite(float(out.settling_time_s)) and float(out.overshoot_m) == 0.0
     assert bool(out.finite)
-    # a run whose state became NaN is flagged, where its NaN spacing reads as "no collision"
+    # a run whose state became NaN is flagged
     out = summarize(_hand_trajectory([10.0, 9.0, np.nan, np.nan]), 10.0)
-    assert not bool(out.finite) and not bool(out.collided)
+    assert not bool(out.finite)
+
+
+def test_a_sweep_flags_and_warns_about_runs_that_leave_the_floats():
+    """A NaN force (here a linear feedback with a NaN gain: the renders are dead code) makes
+    NaN states, whose spacing is never below s_min: without the flag they would read as
+    collision-free runs."""
+    dyn = CarFollowing(sbar=12.0)
+    x0s = initial_grid(dyn, (-1.0, 1.0), (0.0, 0.0), (2, 1))
+    cfg = SimConfig(duration=1.0, fps=10.0)
+    good = sweep(SCENE, dyn, jp.LinearFeedback(), x0s, config=cfg, progress=False)
+    assert np.asarray(good.finite).all()
+    bad_gain = jp.LinearFeedback(jnp.asarray([0.0, jnp.nan, 0.0]))
+    with pytest.warns(RuntimeWarning, match="2 of 2 sweep runs left the floats"):
+        bad = sweep(SCENE, dyn, bad_gain, x0s, config=cfg, progress=False)
+    assert not np.asarray(bad.finite).any() and not np.asarray(bad.collided).any()
 
 
 @struct.dataclass

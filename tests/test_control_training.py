@@ -225,6 +225,10 @@ def test_a_synthesizer_that_copies_its_input_has_the_known_curve():
     np.testing.assert_allclose(curves.star["generalized"][:, 0, at], 0.0, atol=0.1)
     np.testing.assert_allclose(curves.star["plain"][:, 0, at], 0.0, atol=0.1)
     assert np.abs(curves.star["generalized"]).max() > 1000
+    # a non-finite force makes ε2 undefined, which is said, not returned as NaN
+    nan_hat = {k: np.full_like(v, np.nan) for k, v in curves.hat.items()}
+    with pytest.raises(jp.JaxpixError, match="non-finite"):
+        epsilon2(dataclasses.replace(curves, hat=nan_hat), "generalized")
     # bad grids are refused before anything runs (np.interp would misread a descending one)
     for bad_s, bad_sbars, match in ((s[::-1], (10.0,), "increasing"), (s, (), "sbars"),
                                     (s, (np.nan,), "sbars")):  # fmt: skip

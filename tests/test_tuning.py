@@ -203,10 +203,17 @@ def test_tune_stops_early_when_the_validation_cost_stalls():
 def test_a_diverging_run_keeps_its_last_good_gain():
     train = val = _episodes(2, 0)
     start = SmoothGain.constant(100.0)
-    # one Adam step of 1e30 scaled units sends the gain to about 1e32: the cost is not finite
+    # one Adam step of 1e30 scaled units sends the gain to about 1e32: the cost is not finite,
+    # and the validation right after that step says so first
     res = tune(start, CAM, train, val, reference=jp.OracleReference(), sim=SIM, dyn=DYN,
                options=TuneOptions(3, 1e30, 1), progress=False)  # fmt: skip
-    assert "diverged at step" in res.stopped and "kept the last good gain" in res.stopped
+    assert res.stopped.startswith("validation cost not finite at step 1")
+    assert "kept the last good gain" in res.stopped
+    assert float(res.gain.k) == pytest.approx(100.0) and res.steps_run == 1
+    # validated less often, the next training step's cost is what diverges
+    res = tune(start, CAM, train, val, reference=jp.OracleReference(), sim=SIM, dyn=DYN,
+               options=TuneOptions(3, 1e30, 5), progress=False)  # fmt: skip
+    assert "diverged at step 2" in res.stopped and "kept the last good gain" in res.stopped
     assert all(bool(jnp.all(jnp.isfinite(v))) for v in jax.tree_util.tree_leaves(res.gain))
     assert float(res.gain.k) == pytest.approx(100.0) and res.steps_run <= 1
 
