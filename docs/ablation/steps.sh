@@ -1,0 +1,20 @@
+#!/bin/bash
+# Rows R64b and R128b: a scratch row (runs/rSIZE, scratch.sh) trained 8000 more steps of B3's
+# objective at B3's last-stage rate (1e-4), so that it has B3's 16,000 steps in all without
+# the paper-objective pretraining; then scored into runs/abl/eval as NAME. PRIOR: the scratch
+# row's own minutes. Resumable: run it again. Usage: steps.sh SIZE NAME PRIOR
+set -e
+size=$1 name=$2 prior=$3 dir=runs/r$1b
+cd /work/main
+mkdir -p $dir
+nice -n 10 .venv/bin/python -m jaxpix.train.finetune -o $dir/ckpt --init runs/r$size/export \
+  --steps 8000 --lr 1e-4 --control 0.1 --plain-weight 0.25 --background 1.0 --penalty huber \
+  --clip 1.5 --near-fraction 0.5 --seed 7 --export $dir/export >> $dir/train.log 2>&1
+secs=$(python3 -c '
+import json, sys
+t = [json.loads(l)["seconds"] for l in open(sys.argv[1])]
+print(sum(a for a, b in zip(t, t[1:] + [0.0]) if b < a))' $dir/ckpt/log.jsonl)
+nice -n 10 .venv/bin/python docs/ablation/eval_row.py "$name" $dir/export \
+  "$(python3 -c "print(round($prior + $secs / 60, 1))")" \
+  "R$size + 8000 steps of B3's objective at lr 1e-4 (16,000 in all, no paper-objective pretraining)" \
+  > $dir/eval.log 2>&1
