@@ -20,6 +20,7 @@ oracle loops are run once and shared by every row.
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 from pathlib import Path
 
@@ -103,6 +104,18 @@ def _undefined_as_label(v: float):
     return "oracle: none" if np.isnan(v) else v
 
 
+def fingerprint(checkpoint) -> str:
+    """SHA-256 over the checkpoint's sealed checksum files (its parameters' contents, by
+    proxy): a different model exported into the same directory at the same step differs."""
+    from jaxpix.pretrained import DEFAULT_CHECKPOINT
+
+    root = Path(DEFAULT_CHECKPOINT if checkpoint is None else checkpoint)
+    h = hashlib.sha256()
+    for f in sorted(root.rglob("jaxpix-checksums.json")):
+        h.update(str(f.relative_to(root)).encode() + b"\0" + f.read_bytes())
+    return h.hexdigest()
+
+
 def evaluate_row(name: str, checkpoint, out: Path, oracle: dict, *, quick=False, progress=True):
     synth = jp.load_synthesizer(checkpoint)
     row_dir = out / name
@@ -127,6 +140,7 @@ def evaluate_row(name: str, checkpoint, out: Path, oracle: dict, *, quick=False,
         "name": name,
         "checkpoint": str(checkpoint) if checkpoint else "shipped",
         "step": jp.checkpoint_info(checkpoint)["step"],
+        "fingerprint": fingerprint(checkpoint),
         "quick": bool(quick),
         "l1": float(np.mean([r["l1"] for r in img_rows])),
         "psnr_db": float(np.mean([r["psnr_db"] for r in img_rows])),
@@ -207,15 +221,16 @@ def run(out_dir, specs, *, quick: bool = False, progress: bool = True) -> list[d
         done = {r["name"]: r for r in json.loads((out / "ablation.json").read_text())}
     rows = []
     for name, checkpoint, minutes, note in specs:
-        # a row is reused only when scored from the same checkpoint (path and step) and at
-        # the same fidelity; rows scored before the step was recorded match on the path
+        # a row is reused only when scored from the same checkpoint (path, step and contents)
+        # at the same fidelity; rows scored before a field was recorded match without it
         prev = done.get(name)
-        step = jp.checkpoint_info(checkpoint)["step"]
+        step, fp = jp.checkpoint_info(checkpoint)["step"], fingerprint(checkpoint)
         if (
             prev is not None
             and prev["checkpoint"] == (str(checkpoint) if checkpoint else "shipped")
             and prev.get("quick", False) == quick
             and prev.get("step", step) == step
+            and prev.get("fingerprint", fp) == fp
         ):
             rows.append({**prev, "minutes": minutes, "note": note})
             continue

@@ -411,3 +411,16 @@ def test_ablation_refuses_bad_rows_and_mismatched_runs():
     for oracle in (swapped, shorter):
         with pytest.raises(jp.JaxpixError, match="not the same cases"):
             ablation.loop_columns(runs, oracle)
+
+
+def test_ablation_fingerprint_follows_the_checkpoint_contents(tmp_path):
+    from jaxpix.analysis import ablation
+
+    a = ablation.fingerprint(None)  # the shipped checkpoint
+    assert a == ablation.fingerprint(None) and len(a) == 64
+    synth = _random_synth(zero_head=True)
+    for name, scale in (("x", 1.0), ("y", 2.0)):
+        params = jax.tree_util.tree_map(lambda p, s=scale: p * s, synth.params)
+        save_checkpoint(tmp_path / name, 1, params, {**synth.config.to_meta(), "kind": "params"})
+    fx, fy = ablation.fingerprint(tmp_path / "x"), ablation.fingerprint(tmp_path / "y")
+    assert fx != fy and a not in (fx, fy)
