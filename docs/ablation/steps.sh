@@ -10,11 +10,5 @@ mkdir -p $dir
 nice -n 10 .venv/bin/python -m jaxpix.train.finetune -o $dir/ckpt --init runs/r$size/export \
   --steps 8000 --lr 1e-4 --control 0.1 --plain-weight 0.25 --background 1.0 --penalty huber \
   --clip 1.5 --near-fraction 0.5 --seed 7 --export $dir/export >> $dir/train.log 2>&1
-secs=$(python3 -c '
-import json, sys
-t = [json.loads(l)["seconds"] for l in open(sys.argv[1])]
-print(sum(a for a, b in zip(t, t[1:] + [0.0]) if b < a))' $dir/ckpt/log.jsonl)
-nice -n 10 .venv/bin/python docs/ablation/eval_row.py "$name" $dir/export \
-  "$(python3 -c "print(round($prior + $secs / 60, 1))")" \
-  "R$size + 8000 steps of B3's objective at lr 1e-4 (16,000 in all, no paper-objective pretraining)" \
-  > $dir/eval.log 2>&1
+"$(dirname "$0")/score.sh" $dir "$name" "$prior" \
+  "R$size + 8000 steps of B3's objective at lr 1e-4 (16,000 in all, no paper-objective pretraining)"
