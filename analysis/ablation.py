@@ -214,6 +214,8 @@ def markdown(rows) -> str:
 
 def run(out_dir, specs, *, quick: bool = False, progress: bool = True) -> list[dict]:
     out = Path(out_dir)
+    for _, checkpoint, _, _ in specs:  # every row's checkpoint loads before anything is written
+        jp.checkpoint_info(checkpoint)
     out.mkdir(parents=True, exist_ok=True)
     oracles = {}  # per image size, run when a row first needs it
     done = {}

@@ -424,3 +424,16 @@ def test_ablation_fingerprint_follows_the_checkpoint_contents(tmp_path):
         save_checkpoint(tmp_path / name, 1, params, {**synth.config.to_meta(), "kind": "params"})
     fx, fy = ablation.fingerprint(tmp_path / "x"), ablation.fingerprint(tmp_path / "y")
     assert fx != fy and a not in (fx, fy)
+
+
+def test_ablation_cli_refuses_a_missing_checkpoint_in_one_line_and_writes_nothing(tmp_path):
+    import subprocess
+    import sys
+
+    out = tmp_path / "abl"
+    res = subprocess.run(
+        [sys.executable, "-m", "jaxpix.analysis.ablation", "-o", str(out), f"X={tmp_path}/no:1"],
+        capture_output=True, text=True,
+    )  # fmt: skip
+    assert res.returncode == 2 and not out.exists()
+    assert res.stderr.count("\n") == 1 and "no checkpoint" in res.stderr
