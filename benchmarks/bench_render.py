@@ -1,7 +1,7 @@
 """Renderer throughput, and its cost relative to a view-synthesizer forward pass.
 
 Frames per second of ``jaxpix.render`` at each size, one frame per call and vmapped in
-batches, next to the forward pass of the paper's encoder-decoder (REFERENCE.md widths, built
+batches, next to the forward pass of the paper's encoder-decoder (the authors' widths, built
 plainly with flax.linen: the peer a closed-loop frame also pays for) at the same size and
 batch, timed alternately in this process. Prints a table and the ratio render / network.
 
@@ -25,7 +25,7 @@ import jaxpix as jp
 
 class PaperNet(nn.Module):
     """The paper's appearance-flow encoder-decoder, stride-2 convolutions down to 1x1 and back,
-    widths 16, 32, ..., as in the authors' code (REFERENCE.md); ``mult`` scales the widths."""
+    widths 16, 32, ..., as in the authors' code; ``mult`` scales the widths."""
 
     size: int
     mult: float = 1.0

@@ -67,6 +67,17 @@ def main() -> None:
 
         rows.append((f"stride-2 conv {h}->{h // 2}, {cin}->{cout}, gradient",
                      _median_ms(grad(False), x, w), _median_ms(grad(True), x, w)))  # fmt: skip
+    # stride-1 kernel cotangents: XLA's convolution VJP against one product per tap (the
+    # first layer and the two phase-stacked transposed layers; the head's 2 channels keep XLA's)
+    pads = ((1, 1), (1, 1))
+    for h, cin, cout in ((args.size, 3, 4), (args.size // 2, 8, 16), (args.size // 4, 16, 32)):
+        x = jax.random.normal(key, (n, h, h, cin))
+        w = jax.random.normal(key, (3, 3, cin, cout)) * 0.1
+        g = jax.random.normal(key, (n, h, h, cout))
+        xla = jax.jit(lambda x, w, g: jax.vjp(lambda k: layers._xla_conv(x, k, 1, pads), w)[1](g))
+        taps = jax.jit(lambda x, w, g: layers._kernel_grad(x, g, w, pads))
+        rows.append((f"kernel cotangent, 3x3 {cin}->{cout} at {h}px: XLA vs per tap",
+                     _median_ms(xla, x, w, g), _median_ms(taps, x, w, g)))  # fmt: skip
     x = jax.random.normal(key, (n, 2, 2, 1024))
     w = jax.random.normal(key, (4, 4, 1024, 2048)) * 0.01
     b = jnp.zeros((2048,))
@@ -100,6 +111,15 @@ def main() -> None:
 
     rows.append((f"whole network {args.size}px x{args.mult:g}, gradient of L1",
                  _median_ms(step(False), params), _median_ms(step(True), params)))  # fmt: skip
+    # the fast network with its stride-1 kernel cotangents all XLA's (the form before
+    # layers._kernel_grad) against per tap (the threshold is read when the step is traced)
+    threshold, layers.TAPS_GRAD_FROM = layers.TAPS_GRAD_FROM, 2**62
+    xla_grads = step(True)
+    xla_grads(params)
+    layers.TAPS_GRAD_FROM = threshold
+    rows.append((f"whole network {args.size}px x{args.mult:g}, gradient of L1, kernel "
+                 "cotangents XLA's vs per tap", _median_ms(xla_grads, params),
+                 _median_ms(step(True), params)))  # fmt: skip
     print(f"# batch {n}; {jax.devices()[0].device_kind}; jax {jax.__version__}")
     print("| op | plain ms | fast ms | fast / plain |")
     print("|---|---|---|---|")

@@ -27,7 +27,7 @@ from jaxpix.train.trainer import init_state, make_train_step
 
 
 def torch_model(config: jp.SynthConfig):
-    """The encoder-decoder of REFERENCE.md in PyTorch, widths from ``config``; returns a module
+    """The authors' encoder-decoder in PyTorch, widths from ``config``; returns a module
     mapping (image NCHW, sbar (N,)) to the warped image NCHW."""
     import torch
     from torch import nn
@@ -163,6 +163,138 @@ def compare(config_name: str, batch: int, repeats: int = 5) -> list[dict]:
             }
         )
     return rows
+
+
+def _layers(config: jp.SynthConfig) -> list[tuple[str, str, int, int, int]]:
+    """The network's layers in order: (name, kind, input size, in channels, out channels),
+    kind one of conv3 (3 x 3, stride 1), down (4 x 4, stride 2), up (transposed 4 x 4,
+    stride 2), as FlowNet builds them."""
+    w, s = config.widths(), config.size
+    out = [("enc0", "conv3", s, 3, w[0])]
+    for i in range(config.depth):
+        out.append((f"enc{i + 1}", "down", s >> i, w[i], w[i + 1]))
+    cin = w[-1] + 1  # the spacing joins the code as one more channel
+    for i in reversed(range(config.depth)):
+        out.append((f"dec{i}", "up", s >> (i + 1), cin, w[i]))
+        cin = w[i]
+    out.append(("head", "conv3", s, w[0], 2))
+    return out
+
+
+def _alternating(jf, tf, repeats: int) -> tuple[float, float]:
+    """Medians (seconds) of ``jf`` and ``tf``, called alternately after a warm-up each."""
+    jf(), tf()
+    tj, tt = [], []
+    for _ in range(repeats):
+        tj.append(median_seconds(jf, 1))
+        tt.append(median_seconds(tf, 1))
+    return float(np.median(tj)), float(np.median(tt))
+
+
+def _profile_layer(name, kind, h, cin, cout, batch, rng, repeats) -> dict:
+    import torch
+    from torch import nn
+
+    from jaxpix import synthesizer as syn
+    from jaxpix.layers import conv
+
+    k = 3 if kind == "conv3" else 4
+    x = rng.uniform(0, 1, (batch, h, h, cin)).astype(np.float32)
+    w = (rng.normal(size=(k, k, cin, cout)) / np.sqrt(k * k * cin)).astype(np.float32)
+    b = np.zeros(cout, np.float32)
+    act, tact = (jnp.tanh, nn.Tanh()) if name == "head" else (jax.nn.relu, nn.ReLU())
+    if kind == "conv3":
+        layer, tmod, ho = lambda x, w, b: conv(x, w, b, 1, 1), nn.Conv2d(cin, cout, 3, 1, 1), h
+    elif kind == "down":
+        layer, tmod, ho = syn.down_layer, nn.Conv2d(cin, cout, 4, 2, 1), h // 2
+    else:
+        layer, tmod, ho = syn.up_layer, nn.ConvTranspose2d(cin, cout, 4, 2, 1), 2 * h
+    macs = batch * (ho * ho * k * k if kind != "up" else h * h * 16) * cin * cout
+    g = rng.normal(size=(batch, ho, ho, cout)).astype(np.float32)
+    xj, wj, bj, gj = map(jnp.asarray, (x, w, b, g))
+    first = name == "enc0"  # the image needs no cotangent in training
+
+    def f(x, w, b):
+        return act(layer(x, w, b))
+
+    def cotangents(x, w, b, g):
+        if first:
+            return jax.vjp(lambda w, b: f(x, w, b), w, b)[1](g)
+        return jax.vjp(f, x, w, b)[1](g)
+
+    fwd, bwd = jax.jit(f), jax.jit(cotangents)
+    net = nn.Sequential(tmod, tact)
+    tx = torch.from_numpy(x).permute(0, 3, 1, 2).contiguous().requires_grad_(not first)
+    tg = torch.from_numpy(g).permute(0, 3, 1, 2).contiguous()
+
+    def t_fwd():
+        with torch.no_grad():
+            net(tx)
+
+    def t_bwd():
+        net.zero_grad(set_to_none=True)
+        tx.grad = None
+        net(tx).backward(tg)
+
+    jf, tf = _alternating(lambda: jax.block_until_ready(fwd(xj, wj, bj)), t_fwd, repeats)
+    jb, tb = _alternating(lambda: jax.block_until_ready(bwd(xj, wj, bj, gj)), t_bwd, repeats)
+    return {"layer": name, "shape": f"{h}x{h}x{cin} -> {ho}x{ho}x{cout}",
+            "gflop": 2 * macs / 1e9, "jaxpix_fwd_s": jf, "torch_fwd_s": tf,
+            "jaxpix_fwd_bwd_s": jb, "torch_fwd_bwd_s": tb}  # fmt: skip
+
+
+def _profile_sampler(cfg, batch, rng, repeats) -> dict:
+    import torch
+    from torch import nn
+
+    from jaxpix import synthesizer as syn
+
+    s = cfg.size
+    img = rng.uniform(0, 1, (batch, s, s, 3)).astype(np.float32)
+    flow = rng.uniform(-0.05, 0.05, (batch, s, s, 2)).astype(np.float32)
+    g = rng.normal(size=(batch, s, s, 3)).astype(np.float32)
+    ij, fj, gj = map(jnp.asarray, (img, flow, g))
+    warp = jax.vmap(lambda i, fl: syn.warp(i, fl, cfg.grid))
+    fwd = jax.jit(warp)
+    bwd = jax.jit(lambda i, fl, g: jax.vjp(lambda fl: warp(i, fl), fl)[1](g))
+    base = torch.from_numpy(np.array(syn.identity_grid(s, s, cfg.grid)))[None]
+    ti = torch.from_numpy(img).permute(0, 3, 1, 2).contiguous()
+    tfl = torch.from_numpy(flow).requires_grad_(True)
+    tg = torch.from_numpy(g).permute(0, 3, 1, 2).contiguous()
+
+    def sample(fl):
+        return nn.functional.grid_sample(
+            ti, base + fl, mode="bilinear", padding_mode="zeros", align_corners=False
+        )
+
+    def t_fwd():
+        with torch.no_grad():
+            sample(tfl)
+
+    def t_bwd():
+        tfl.grad = None
+        sample(tfl).backward(tg)
+
+    jf, tf = _alternating(lambda: jax.block_until_ready(fwd(ij, fj)), t_fwd, repeats)
+    jb, tb = _alternating(lambda: jax.block_until_ready(bwd(ij, fj, gj)), t_bwd, repeats)
+    return {"layer": "sampler", "shape": f"{s}x{s}x3, flow {s}x{s}x2", "gflop": None,
+            "jaxpix_fwd_s": jf, "torch_fwd_s": tf, "jaxpix_fwd_bwd_s": jb,
+            "torch_fwd_bwd_s": tb}  # fmt: skip
+
+
+def layer_profile(config_name: str, batch: int, repeats: int = 5) -> list[dict]:
+    """Each layer of the synthesizer (activation included) and its sampler alone: jaxpix's
+    form (as FlowNet runs it) against the PyTorch module, forward and forward + backward (the
+    train step's cotangents: the weights', and the input's except at the first layer; the
+    sampler's for the flow), timed alternately, medians in seconds. ``gflop``: the layer's
+    nominal multiply-adds x 2 / 1e9."""
+    import torch
+
+    torch.set_num_threads(os.cpu_count() or 1)
+    cfg = CONFIGS[config_name]
+    rng = np.random.default_rng(0)
+    rows = [_profile_layer(*layer, batch, rng, repeats) for layer in _layers(cfg)]
+    return rows + [_profile_sampler(cfg, batch, rng, repeats)]
 
 
 def main() -> None:

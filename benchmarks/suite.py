@@ -12,7 +12,9 @@ after a warm-up that compiles), and reports the ratio jaxpix time / peer time:
 * a closed-loop gradient against the forward simulation, time and peak memory;
 * a step of ``jaxpix tune`` (loss and gradient) against its forward simulation;
 * sweep scaling: wall time for growing numbers of initial conditions;
-* a profile of one closed-loop frame: renderer, synthesizer, control, ODE step.
+* a profile of one closed-loop frame: renderer, synthesizer, control, ODE step;
+* the synthesizer layer by layer against PyTorch's modules (default config, batch 64): where
+  XLA's CPU convolutions lose to oneDNN's, with each layer's achieved GFLOP/s.
 
 The loop is the learned one (Problem 2): camera render, two synthesizer passes (ŷ̄ at s̄ and the
 background at s0), the generalized error, the paper's gain, Tsit5 over each frame interval.
@@ -57,12 +59,14 @@ class BenchSettings:
     sweep_sizes: tuple = (64, 256, 1024)
     torch_configs: tuple = ("default", "paper")
     torch_batches: tuple = (1, 64)
+    layers_config: str = "default"  # the per-layer profile against PyTorch
+    layers_batch: int = 64
 
     @classmethod
     def smoke(cls) -> BenchSettings:
         return cls(quick=True, repeats=1, batch=4, duration=1.0, fps=5.0, python_trajectories=1,
                    python_frames=3, sweep_sizes=(4, 8), torch_configs=("tiny",),
-                   torch_batches=(1, 2))  # fmt: skip
+                   torch_batches=(1, 2), layers_config="tiny", layers_batch=2)  # fmt: skip
 
 
 def _alternate(a, b, repeats: int) -> tuple[float, float]:
@@ -163,6 +167,18 @@ def bench_torch_rows(cfg: BenchSettings) -> list[dict]:
                                  gflops_per_s=r["gflops_per_s"], matmul_peak_gflops=peak,
                                  share_of_peak=r["gflops_per_s"] / peak))  # fmt: skip
     return rows
+
+
+def bench_torch_layers(cfg: BenchSettings) -> dict | None:
+    """The synthesizer layer by layer against PyTorch (``bench_torch.layer_profile``)."""
+    try:
+        import torch  # noqa: F401
+    except ImportError:
+        return None
+    from benchmarks.bench_torch import layer_profile
+
+    rows = layer_profile(cfg.layers_config, cfg.layers_batch, cfg.repeats)
+    return {"config": cfg.layers_config, "batch": cfg.layers_batch, "layers": rows}
 
 
 def _loop_fn(p: Problem):
@@ -510,6 +526,7 @@ def run_bench(out_dir=".", settings: BenchSettings | None = None, progress: bool
     p = make_problem(cfg)
     stages = [
         ("synthesizer vs PyTorch", lambda: (bench_torch_rows(cfg), None)),
+        ("synthesizer layers vs PyTorch", lambda: ([], bench_torch_layers(cfg))),
         ("renderer and frame profile", lambda: bench_frame(p, cfg)),
         ("vmapped vs Python loop", lambda: (bench_python_loop(p, cfg), None)),
         ("gradient vs forward", lambda: (bench_gradient(p, cfg), None)),
@@ -535,6 +552,7 @@ def run_bench(out_dir=".", settings: BenchSettings | None = None, progress: bool
                     "fps": p.sim.fps, "reference": "learned (two synthesizer passes a frame)"},
         "comparisons": comparisons,
         "profile": extras.get("renderer and frame profile"),
+        "layers": extras.get("synthesizer layers vs PyTorch"),
         "sweep": extras.get("sweep scaling"),
         "stage_seconds": stage_s,
         "seconds": time.perf_counter() - t0,
@@ -602,6 +620,8 @@ def markdown(r: dict) -> str:
                   "| part | per frame | share |", "|---|---|---|"]  # fmt: skip
         for part in pr["parts"]:
             lines.append(f"| {part['part']} | {_fmt(part['s'])} | {100 * part['share']:.1f} % |")
+    if r.get("layers"):
+        lines += _layers_markdown(r["layers"])
     if r.get("sweep"):
         lines += ["", f"## Sweep scaling (`jaxpix.sweep`, {min(64, *s['sweep_sizes'])} runs"
                   " per call)", "",
@@ -610,3 +630,40 @@ def markdown(r: dict) -> str:
             lines.append(f"| {row['initial_conditions']} | {_fmt(row['s'])} "
                          f"| {_fmt(row['s_per_run'])} |")  # fmt: skip
     return "\n".join(lines) + "\n"
+
+
+def _layers_markdown(lp: dict) -> list[str]:
+    rows = lp["layers"]
+    lines = ["", f"## The synthesizer layer by layer against PyTorch (`{lp['config']}`, batch "
+             f"{lp['batch']})", "",
+             "Each layer alone (its activation included), jaxpix's form as the network runs "
+             "it against the PyTorch module, timed alternately; forward + backward computes "
+             "the train step's cotangents (the weights', and the input's after the first "
+             "layer; the sampler's for the flow). GFLOP/s from the layer's nominal "
+             "multiply-adds.", "",
+             "| layer | shape | GFLOP | jaxpix fwd | PyTorch fwd | ratio | jaxpix GFLOP/s "
+             "| PyTorch GFLOP/s | jaxpix fwd + bwd | PyTorch fwd + bwd | ratio |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
+
+    def rate(gflop, t):
+        return "–" if gflop is None else f"{gflop / t:.3g}"
+
+    for x in rows:
+        gf = "–" if x["gflop"] is None else f"{x['gflop']:.3g}"
+        lines.append(
+            f"| {x['layer']} | {x['shape']} | {gf} | {_fmt(x['jaxpix_fwd_s'])} "
+            f"| {_fmt(x['torch_fwd_s'])} | {x['jaxpix_fwd_s'] / x['torch_fwd_s']:.2f} "
+            f"| {rate(x['gflop'], x['jaxpix_fwd_s'])} | {rate(x['gflop'], x['torch_fwd_s'])} "
+            f"| {_fmt(x['jaxpix_fwd_bwd_s'])} | {_fmt(x['torch_fwd_bwd_s'])} "
+            f"| {x['jaxpix_fwd_bwd_s'] / x['torch_fwd_bwd_s']:.2f} |"
+        )
+    tot = {k: sum(x[k] for x in rows) for k in ("jaxpix_fwd_s", "torch_fwd_s",
+                                                "jaxpix_fwd_bwd_s", "torch_fwd_bwd_s")}  # fmt: skip
+    fwd = tot["jaxpix_fwd_s"] / tot["torch_fwd_s"]
+    both = tot["jaxpix_fwd_bwd_s"] / tot["torch_fwd_bwd_s"]
+    lines.append(
+        f"| all, summed | | | {_fmt(tot['jaxpix_fwd_s'])} | {_fmt(tot['torch_fwd_s'])} "
+        f"| {fwd:.2f} | | | {_fmt(tot['jaxpix_fwd_bwd_s'])} | {_fmt(tot['torch_fwd_bwd_s'])} "
+        f"| {both:.2f} |"
+    )
+    return lines

@@ -25,6 +25,9 @@ from jaxpix.errors import as_enum
 SMALL_CONV = 16
 # From this input size up, a transposed convolution runs phase-stacked, below it sub-pixel.
 PHASES_FROM = 16
+# From this many output pixels (and 4 output channels) up, a stride-1 layer's kernel
+# cotangent is one matrix product per tap instead of XLA's convolution VJP.
+TAPS_GRAD_FROM = 256
 
 
 class Autodiff(enum.StrEnum):
@@ -78,14 +81,31 @@ def _input_grad(x, g, w, pads):
     return conv2d(g, jnp.swapaxes(w[::-1, ::-1], 2, 3), 1, back)
 
 
+def _kernel_grad(x, g, w, pads):
+    """The kernel cotangent of a stride-1 cross-correlation: at each kernel tap, the input
+    window (N H W, in) transposed times ``g`` (N H W, out), one matrix product per tap. XLA's
+    own VJP runs it as a convolution over the batch and image, which its CPU backend does
+    slowly at high resolution and few channels: 2-4x slower at the network's full-resolution
+    layers (``benchmarks/bench_synth_layers.py``); at 2 output channels or small images
+    XLA's is faster, and is kept (``TAPS_GRAD_FROM``)."""
+    kh, kw, cin, cout = w.shape
+    n, ho, wo, _ = g.shape
+    if cout < 4 or ho * wo < TAPS_GRAD_FROM:
+        return jax.vjp(lambda k: _xla_conv(x, k, 1, pads), w)[1](g)[0]
+    xp = jnp.pad(x, ((0, 0), *pads, (0, 0)))
+    g2 = g.reshape(-1, cout)
+    taps = [[xp[:, i : i + ho, j : j + wo].reshape(-1, cin).T @ g2 for j in range(kw)]
+            for i in range(kh)]  # fmt: skip
+    return jnp.stack([jnp.stack(row) for row in taps]).astype(w.dtype)
+
+
 def _conv_vjp(x, w, stride, pads, g):
     """Both cotangents of ``_xla_conv(x, w, stride, pads)``: at stride 1 the input's through
-    ``_input_grad``, else XLA's; the kernel's is XLA's (and dropped by XLA where nothing asks
-    for it, as for a gain tuned through a fixed network)."""
+    ``_input_grad`` and the kernel's through ``_kernel_grad``, else XLA's (the kernel's is
+    dropped by XLA where nothing asks for it, as for a gain tuned through a fixed network)."""
     if stride != 1:
         return jax.vjp(lambda a, b: _xla_conv(a, b, stride, pads), x, w)[1](g)
-    gw = jax.vjp(lambda k: _xla_conv(x, k, 1, pads), w)[1](g)[0]
-    return _input_grad(x, g, w, pads), gw
+    return _input_grad(x, g, w, pads), _kernel_grad(x, g, w, pads)
 
 
 @functools.partial(jax.custom_vjp, nondiff_argnums=(2, 3))

@@ -2,7 +2,7 @@
 and a bilinear sampler, and ``Synthesizer``, a trained network as a pytree (its parameters
 are leaves, so it is jitted, vmapped and differentiated with the rest of the closed loop).
 
-Architecture (REFERENCE.md, the authors' widths): conv 3x3 3 -> 16, then stride-2 4x4 convs
+Architecture (the widths of the authors' code): conv 3x3 3 -> 16, then stride-2 4x4 convs
 16 -> 32 -> ... down to 1 x 1 (seven at 128 x 128), each with ReLU; the desired spacing sbar
 (metres, unnormalised) appended at the bottleneck; stride-2 4x4 transposed convs back to full
 size with ReLU; conv 3x3 -> 2 and tanh: the flow (x, y) in normalised image coordinates.
@@ -125,6 +125,24 @@ class SynthConfig:
 # The network
 
 
+def down_layer(x, w, b, fast: bool = True, autodiff: Autodiff = Autodiff.REVERSE):
+    """One encoder layer before its ReLU: kernel 4, stride 2, padding 1, (N, H, H, in) ->
+    (N, H / 2, H / 2, out), in the form FlowNet runs it (the 2 x 2 -> 1 x 1 one dense)."""
+    if fast and x.shape[1] == 2:
+        return bottleneck_conv_dense(x, w, b)
+    return conv(x, w, b, 2, 1, fast, autodiff)
+
+
+def up_layer(x, w, b, fast: bool = True, autodiff: Autodiff = Autodiff.REVERSE):
+    """One decoder layer before its ReLU: PyTorch's ConvTranspose2d(4, 2, 1), (N, H, H, in)
+    -> (N, 2H, 2H, out), in the form FlowNet runs it (the 1 x 1 -> 2 x 2 one dense)."""
+    if fast and x.shape[1] == 1:
+        return first_deconv_dense(x, w, b)
+    if fast:
+        return conv_transpose_fast(x, w, b, autodiff)
+    return conv_transpose_plain(x, w, b)
+
+
 class FlowNet(nn.Module):
     """Image (N, S, S, 3) in [0, 1] and sbar (N,) metres -> flow (N, S, S, 2) in [-1, 1].
     ``fast`` selects the sub-pixel and dense forms (same parameters, same function), and
@@ -155,22 +173,12 @@ class FlowNet(nn.Module):
         x = nn.relu(conv(image, *self._param("enc0", 3, 3, widths[0]), 1, 1, self.fast, ad))
         for i in range(cfg.depth):
             w, b = self._param(f"enc{i + 1}", 4, widths[i], widths[i + 1])
-            if self.fast and x.shape[1] == 2:
-                x = bottleneck_conv_dense(x, w, b)
-            else:
-                x = conv(x, w, b, 2, 1, self.fast, ad)
-            x = nn.relu(x)
+            x = nn.relu(down_layer(x, w, b, self.fast, ad))
         x = jnp.concatenate([x, jnp.reshape(sbar, (-1, 1, 1, 1)).astype(x.dtype)], axis=-1)
         cin = widths[-1] + 1
         for i in reversed(range(cfg.depth)):
             w, b = self._param(f"dec{i}", 4, cin, widths[i])
-            if self.fast and x.shape[1] == 1:
-                x = first_deconv_dense(x, w, b)
-            elif self.fast:
-                x = conv_transpose_fast(x, w, b, ad)
-            else:
-                x = conv_transpose_plain(x, w, b)
-            x = nn.relu(x)
+            x = nn.relu(up_layer(x, w, b, self.fast, ad))
             cin = widths[i]
         return jnp.tanh(conv(x, *self._param("head", 3, widths[0], 2), 1, 1, self.fast, ad))
 

@@ -33,3 +33,13 @@ def test_bench_quick_writes_the_table(tmp_path, capsys):
     text = (tmp_path / "BENCHMARKS.md").read_text()
     assert "| comparison |" in text and "Where a closed-loop frame goes" in text
     assert "target(s) missed" in capsys.readouterr().out
+    try:
+        import torch  # noqa: F401
+    except ImportError:  # CI's install has no PyTorch: the layer profile is left out
+        assert report["layers"] is None
+    else:
+        layers = [x["layer"] for x in report["layers"]["layers"]]
+        assert layers[0] == "enc0" and layers[-2:] == ["head", "sampler"]
+        assert all(x["jaxpix_fwd_s"] > 0 and x["torch_fwd_bwd_s"] > 0
+                   for x in report["layers"]["layers"])  # fmt: skip
+        assert "layer by layer against PyTorch" in text

@@ -104,6 +104,34 @@ def test_stride_one_conv_backward_equals_xla_vjp():
         )
 
 
+def test_kernel_gradient_per_tap_equals_xla_vjp():
+    """``layers._kernel_grad`` (one product per kernel tap, at high resolution) against XLA's
+    convolution VJP, for the first layer's, a phase-stacked layer's and an oblong shape; and
+    below its thresholds (2 output channels, a small image), where it is XLA's own."""
+    rng = np.random.default_rng(6)
+    side = int(np.sqrt(layers.TAPS_GRAD_FROM))
+    cases = [((3, 3), 3, 4, side, ((1, 1), (1, 1))),  # the first layer
+             ((3, 3), 5, 8, side, ((1, 1), (1, 1))),  # a phase-stacked transposed layer
+             ((2, 3), 2, 6, side + 3, ((1, 0), (2, 0))),  # oblong, uneven pads
+             ((3, 3), 4, 2, side, ((1, 1), (1, 1))),  # the head: XLA's
+             ((3, 3), 4, 4, side // 2, ((1, 1), (1, 1)))]  # small: XLA's  # fmt: skip
+    for (kh, kw), cin, cout, h, pads in cases:
+        x = jnp.asarray(rng.normal(size=(2, h, h + 1, cin)), jnp.float32)
+        w = jnp.asarray(rng.normal(size=(kh, kw, cin, cout)), jnp.float32)
+        y, vjp = jax.vjp(lambda k, x=x, p=pads: layers._xla_conv(x, k, 1, p), w)
+        g = jnp.asarray(rng.normal(size=y.shape), jnp.float32)
+        got = layers._kernel_grad(x, g, w, pads)
+        assert got.shape == w.shape
+        np.testing.assert_allclose(got, vjp(g)[0], rtol=1e-4, atol=1e-3)
+    # through the layer's custom VJP, at the size the per-tap form takes
+    x = jnp.asarray(rng.normal(size=(2, side, side, 3)), jnp.float32)
+    w = jnp.asarray(rng.normal(size=(3, 3, 3, 4)), jnp.float32)
+    pads = ((1, 1), (1, 1))
+    _same_value_and_gradient(
+        lambda a, k, fast, ad="reverse": layers.conv2d(a, k, 1, pads, fast, ad), x, w, 1e-3
+    )
+
+
 def test_strided_conv_gradient_through_the_fast_transpose():
     rng = np.random.default_rng(3)
     for h in (4, 16, 32):  # the sub-pixel and the phase-stacked backward forms

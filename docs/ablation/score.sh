@@ -5,7 +5,8 @@
 # Usage: score.sh DIR NAME PRIOR NOTE (DIR holds ckpt/log.jsonl and export/)
 set -e
 dir=$1 name=$2 prior=$3 note=$4
-cd /work/main
+here=$(cd "$(dirname "$0")" && pwd)
+cd "$here/../.."  # the repository root
 secs=$(python3 -c '
 import json, sys
 t = [json.loads(l)["seconds"] for l in open(sys.argv[1])]

@@ -4,7 +4,8 @@
 # scored into runs/abl/eval as NAME. Resumable: run it again. Usage: scratch.sh SIZE NAME
 set -e
 size=$1 name=$2 dir=runs/r$1
-cd /work/main
+here=$(cd "$(dirname "$0")" && pwd)
+cd "$here/../.."  # the repository root
 mkdir -p $dir
 [ -d $dir/init ] || .venv/bin/python -c "
 import jax, jaxpix as jp
@@ -16,5 +17,5 @@ save_checkpoint('$dir/init', 0, s.params, {**cfg.to_meta(), 'kind': 'params'})
 nice -n 10 .venv/bin/python -m jaxpix.train.finetune -o $dir/ckpt --init $dir/init \
   --steps 8000 --lr 2e-4 --control 0.1 --plain-weight 0.25 --background 1.0 --penalty huber \
   --clip 1.5 --near-fraction 0.5 --seed 6 --export $dir/export >> $dir/train.log 2>&1
-"$(dirname "$0")/score.sh" $dir "$name" 0 \
+"$here/score.sh" $dir "$name" 0 \
   "a fresh $size px network, 8000 steps of B3's objective from scratch (no paper-objective pretraining)"

@@ -5,10 +5,11 @@
 # row's own minutes. Resumable: run it again. Usage: steps.sh SIZE NAME PRIOR
 set -e
 size=$1 name=$2 prior=$3 dir=runs/r$1b
-cd /work/main
+here=$(cd "$(dirname "$0")" && pwd)
+cd "$here/../.."  # the repository root
 mkdir -p $dir
 nice -n 10 .venv/bin/python -m jaxpix.train.finetune -o $dir/ckpt --init runs/r$size/export \
   --steps 8000 --lr 1e-4 --control 0.1 --plain-weight 0.25 --background 1.0 --penalty huber \
   --clip 1.5 --near-fraction 0.5 --seed 7 --export $dir/export >> $dir/train.log 2>&1
-"$(dirname "$0")/score.sh" $dir "$name" "$prior" \
+"$here/score.sh" $dir "$name" "$prior" \
   "R$size + 8000 steps of B3's objective at lr 1e-4 (16,000 in all, no paper-objective pretraining)"
