@@ -67,15 +67,20 @@ def main() -> None:
 
         rows.append((f"stride-2 conv {h}->{h // 2}, {cin}->{cout}, gradient",
                      _median_ms(grad(False), x, w), _median_ms(grad(True), x, w)))  # fmt: skip
-    # stride-1 kernel cotangents: XLA's convolution VJP against one product per tap (the
-    # first layer and the two phase-stacked transposed layers; the head's 2 channels keep XLA's)
+    # stride-1 kernel cotangents: XLA's convolution VJP against one product per tap, at the
+    # first layer, the two phase-stacked transposed layers (4x the channels: the phases) and
+    # the head, where 2 channels keep XLA's (layers._kernel_grad)
+    widths = syn.SynthConfig(size=args.size, width_mult=args.mult).widths()
     pads = ((1, 1), (1, 1))
-    for h, cin, cout in ((args.size, 3, 4), (args.size // 2, 8, 16), (args.size // 4, 16, 32)):
+    s = args.size
+    shapes = [(s, 3, widths[0]), (s // 2, widths[1], 4 * widths[0]),
+              (s // 4, widths[2], 4 * widths[1]), (s, widths[0], 2)]  # fmt: skip
+    for h, cin, cout in shapes:
         x = jax.random.normal(key, (n, h, h, cin))
         w = jax.random.normal(key, (3, 3, cin, cout)) * 0.1
         g = jax.random.normal(key, (n, h, h, cout))
         xla = jax.jit(lambda x, w, g: jax.vjp(lambda k: layers._xla_conv(x, k, 1, pads), w)[1](g))
-        taps = jax.jit(lambda x, w, g: layers._kernel_grad(x, g, w, pads))
+        taps = jax.jit(lambda x, w, g: layers._kernel_grad_taps(x, g, w, pads))
         rows.append((f"kernel cotangent, 3x3 {cin}->{cout} at {h}px: XLA vs per tap",
                      _median_ms(xla, x, w, g), _median_ms(taps, x, w, g)))  # fmt: skip
     x = jax.random.normal(key, (n, 2, 2, 1024))

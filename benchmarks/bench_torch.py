@@ -217,10 +217,12 @@ def _profile_layer(name, kind, h, cin, cout, batch, rng, repeats) -> dict:
     def f(x, w, b):
         return act(layer(x, w, b))
 
-    def cotangents(x, w, b, g):
+    def cotangents(x, w, b, g):  # and the output, which PyTorch's backward pass has too
         if first:
-            return jax.vjp(lambda w, b: f(x, w, b), w, b)[1](g)
-        return jax.vjp(f, x, w, b)[1](g)
+            y, vjp = jax.vjp(lambda w, b: f(x, w, b), w, b)
+        else:
+            y, vjp = jax.vjp(f, x, w, b)
+        return y, vjp(g)
 
     fwd, bwd = jax.jit(f), jax.jit(cotangents)
     net = nn.Sequential(tmod, tact)
@@ -256,7 +258,12 @@ def _profile_sampler(cfg, batch, rng, repeats) -> dict:
     ij, fj, gj = map(jnp.asarray, (img, flow, g))
     warp = jax.vmap(lambda i, fl: syn.warp(i, fl, cfg.grid))
     fwd = jax.jit(warp)
-    bwd = jax.jit(lambda i, fl, g: jax.vjp(lambda fl: warp(i, fl), fl)[1](g))
+
+    def cotangent(i, fl, g):  # and the warped image, as PyTorch's backward pass has it
+        y, vjp = jax.vjp(lambda fl: warp(i, fl), fl)
+        return y, vjp(g)
+
+    bwd = jax.jit(cotangent)
     base = torch.from_numpy(np.array(syn.identity_grid(s, s, cfg.grid)))[None]
     ti = torch.from_numpy(img).permute(0, 3, 1, 2).contiguous()
     tfl = torch.from_numpy(flow).requires_grad_(True)

@@ -81,22 +81,31 @@ def _input_grad(x, g, w, pads):
     return conv2d(g, jnp.swapaxes(w[::-1, ::-1], 2, 3), 1, back)
 
 
-def _kernel_grad(x, g, w, pads):
-    """The kernel cotangent of a stride-1 cross-correlation: at each kernel tap, the input
-    window (N H W, in) transposed times ``g`` (N H W, out), one matrix product per tap. XLA's
-    own VJP runs it as a convolution over the batch and image, which its CPU backend does
-    slowly at high resolution and few channels: 2-4x slower at the network's full-resolution
-    layers (``benchmarks/bench_synth_layers.py``); at 2 output channels or small images
-    XLA's is faster, and is kept (``TAPS_GRAD_FROM``)."""
+def _kernel_grad_taps(x, g, w, pads):
+    """The kernel cotangent of a stride-1 cross-correlation (pads >= 0): at each kernel tap,
+    the input window (N H W, in) transposed times ``g`` (N H W, out), one matrix product per
+    tap."""
     kh, kw, cin, cout = w.shape
-    n, ho, wo, _ = g.shape
-    if cout < 4 or ho * wo < TAPS_GRAD_FROM:
-        return jax.vjp(lambda k: _xla_conv(x, k, 1, pads), w)[1](g)[0]
+    ho, wo = g.shape[1:3]
     xp = jnp.pad(x, ((0, 0), *pads, (0, 0)))
     g2 = g.reshape(-1, cout)
     taps = [[xp[:, i : i + ho, j : j + wo].reshape(-1, cin).T @ g2 for j in range(kw)]
             for i in range(kh)]  # fmt: skip
     return jnp.stack([jnp.stack(row) for row in taps]).astype(w.dtype)
+
+
+def _kernel_grad(x, g, w, pads):
+    """The kernel cotangent of a stride-1 cross-correlation. XLA's own VJP runs it as a
+    convolution over the batch and the image, which its CPU backend does slowly at high
+    resolution and few channels; from ``TAPS_GRAD_FROM`` output pixels and 4 output channels
+    it is ``_kernel_grad_taps`` instead: 0.4-0.6x XLA's time at the first layer and at the
+    16 x 16 transposed layer, level at the 32 x 32 one; at the head's 2 channels the per-tap
+    form is about 2x slower than XLA's (``benchmarks/bench_synth_layers.py``)."""
+    cout = w.shape[-1]
+    ho, wo = g.shape[1:3]
+    if cout < 4 or ho * wo < TAPS_GRAD_FROM or min(min(p) for p in pads) < 0:
+        return jax.vjp(lambda k: _xla_conv(x, k, 1, pads), w)[1](g)[0]
+    return _kernel_grad_taps(x, g, w, pads)
 
 
 def _conv_vjp(x, w, stride, pads, g):

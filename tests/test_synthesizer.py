@@ -105,24 +105,30 @@ def test_stride_one_conv_backward_equals_xla_vjp():
 
 
 def test_kernel_gradient_per_tap_equals_xla_vjp():
-    """``layers._kernel_grad`` (one product per kernel tap, at high resolution) against XLA's
-    convolution VJP, for the first layer's, a phase-stacked layer's and an oblong shape; and
-    below its thresholds (2 output channels, a small image), where it is XLA's own."""
+    """The per-tap kernel cotangent (``layers._kernel_grad_taps``) against XLA's convolution
+    VJP, for the first layer's, a phase-stacked layer's, an oblong and the head's shapes and
+    a small image; ``_kernel_grad``, which picks it above its thresholds, too (and XLA's VJP
+    below them and for a negative pad, which the per-tap form does not take)."""
     rng = np.random.default_rng(6)
     side = int(np.sqrt(layers.TAPS_GRAD_FROM))
     cases = [((3, 3), 3, 4, side, ((1, 1), (1, 1))),  # the first layer
              ((3, 3), 5, 8, side, ((1, 1), (1, 1))),  # a phase-stacked transposed layer
              ((2, 3), 2, 6, side + 3, ((1, 0), (2, 0))),  # oblong, uneven pads
              ((3, 3), 4, 2, side, ((1, 1), (1, 1))),  # the head: XLA's
-             ((3, 3), 4, 4, side // 2, ((1, 1), (1, 1)))]  # small: XLA's  # fmt: skip
+             ((3, 3), 4, 4, side // 2, ((1, 1), (1, 1))),  # small: XLA's
+             ((3, 3), 3, 4, side, ((1, -1), (1, 1)))]  # a negative pad: XLA's  # fmt: skip
     for (kh, kw), cin, cout, h, pads in cases:
         x = jnp.asarray(rng.normal(size=(2, h, h + 1, cin)), jnp.float32)
         w = jnp.asarray(rng.normal(size=(kh, kw, cin, cout)), jnp.float32)
         y, vjp = jax.vjp(lambda k, x=x, p=pads: layers._xla_conv(x, k, 1, p), w)
         g = jnp.asarray(rng.normal(size=y.shape), jnp.float32)
+        want = vjp(g)[0]
         got = layers._kernel_grad(x, g, w, pads)
         assert got.shape == w.shape
-        np.testing.assert_allclose(got, vjp(g)[0], rtol=1e-4, atol=1e-3)
+        np.testing.assert_allclose(got, want, rtol=1e-4, atol=1e-3)
+        if min(min(p) for p in pads) >= 0:
+            taps = layers._kernel_grad_taps(x, g, w, pads)
+            np.testing.assert_allclose(taps, want, rtol=1e-4, atol=1e-3)
     # through the layer's custom VJP, at the size the per-tap form takes
     x = jnp.asarray(rng.normal(size=(2, side, side, 3)), jnp.float32)
     w = jnp.asarray(rng.normal(size=(3, 3, 3, 4)), jnp.float32)

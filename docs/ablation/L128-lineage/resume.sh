@@ -3,6 +3,7 @@
 # checkpoint and the time log under resume/ (runs/ is not in git). This copies each of them
 # into runs/l128 where runs/l128 lacks it, then runs train.sh, which resumes the stage.
 set -e
+shopt -s nullglob  # no resume/ yet: nothing to copy
 here=$(cd "$(dirname "$0")" && pwd)
 cd "$here/../../.."
 mkdir -p runs/l128 runs/abl/eval
