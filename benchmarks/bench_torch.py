@@ -181,7 +181,7 @@ def _layers(config: jp.SynthConfig) -> list[tuple[str, str, int, int, int]]:
     return out
 
 
-def _alternating(jf, tf, repeats: int) -> tuple[float, float]:
+def alternating(jf, tf, repeats: int) -> tuple[float, float]:
     """Medians (seconds) of ``jf`` and ``tf``, called alternately after a warm-up each."""
     jf(), tf()
     tj, tt = [], []
@@ -238,8 +238,8 @@ def _profile_layer(name, kind, h, cin, cout, batch, rng, repeats) -> dict:
         tx.grad = None
         net(tx).backward(tg)
 
-    jf, tf = _alternating(lambda: jax.block_until_ready(fwd(xj, wj, bj)), t_fwd, repeats)
-    jb, tb = _alternating(lambda: jax.block_until_ready(bwd(xj, wj, bj, gj)), t_bwd, repeats)
+    jf, tf = alternating(lambda: jax.block_until_ready(fwd(xj, wj, bj)), t_fwd, repeats)
+    jb, tb = alternating(lambda: jax.block_until_ready(bwd(xj, wj, bj, gj)), t_bwd, repeats)
     return {"layer": name, "shape": f"{h}x{h}x{cin} -> {ho}x{ho}x{cout}",
             "gflop": 2 * macs / 1e9, "jaxpix_fwd_s": jf, "torch_fwd_s": tf,
             "jaxpix_fwd_bwd_s": jb, "torch_fwd_bwd_s": tb}  # fmt: skip
@@ -282,8 +282,8 @@ def _profile_sampler(cfg, batch, rng, repeats) -> dict:
         tfl.grad = None
         sample(tfl).backward(tg)
 
-    jf, tf = _alternating(lambda: jax.block_until_ready(fwd(ij, fj)), t_fwd, repeats)
-    jb, tb = _alternating(lambda: jax.block_until_ready(bwd(ij, fj, gj)), t_bwd, repeats)
+    jf, tf = alternating(lambda: jax.block_until_ready(fwd(ij, fj)), t_fwd, repeats)
+    jb, tb = alternating(lambda: jax.block_until_ready(bwd(ij, fj, gj)), t_bwd, repeats)
     return {"layer": "sampler", "shape": f"{s}x{s}x3, flow {s}x{s}x2", "gflop": None,
             "jaxpix_fwd_s": jf, "torch_fwd_s": tf, "jaxpix_fwd_bwd_s": jb,
             "torch_fwd_bwd_s": tb}  # fmt: skip

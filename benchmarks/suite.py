@@ -38,6 +38,7 @@ import numpy as np
 from tqdm.auto import tqdm
 
 import jaxpix as jp
+from benchmarks.bench_torch import alternating as _alternate
 from benchmarks.bench_torch import median_seconds
 from jaxpix.files import atomic_write
 
@@ -67,16 +68,6 @@ class BenchSettings:
         return cls(quick=True, repeats=1, batch=4, duration=1.0, fps=5.0, python_trajectories=1,
                    python_frames=3, sweep_sizes=(4, 8), torch_configs=("tiny",),
                    torch_batches=(1, 2), layers_config="tiny", layers_batch=2)  # fmt: skip
-
-
-def _alternate(a, b, repeats: int) -> tuple[float, float]:
-    """Medians of ``a`` and ``b``, called alternately after one warm-up call of each."""
-    a(), b()
-    ta, tb = [], []
-    for _ in range(repeats):
-        ta.append(median_seconds(a, 1))
-        tb.append(median_seconds(b, 1))
-    return float(np.median(ta)), float(np.median(tb))
 
 
 def _peak_rss_gb() -> float:
