@@ -5,7 +5,7 @@
 # Every stage resumes from its directory and is skipped once its export exists, so running
 # this again after a kill (or in a later session) continues where it stopped.
 set -e
-cd /work/main
+cd "$(dirname "$0")/../../.."  # the repository root
 d=runs/l128
 mkdir -p $d
 jx=.venv/bin/jaxpix py=.venv/bin/python
