@@ -100,7 +100,7 @@ def _kernel_grad(x, g, w, pads):
     resolution and few channels; from ``TAPS_GRAD_FROM`` output pixels and 4 output channels
     it is ``_kernel_grad_taps`` instead: 0.4-0.6x XLA's time at the first layer and at the
     16 x 16 transposed layer, level at the 32 x 32 one; at the head's 2 channels the per-tap
-    form is about 2x slower than XLA's (``benchmarks/bench_synth_layers.py``)."""
+    form is 2-2.5x slower than XLA's (``benchmarks/bench_synth_layers.py``)."""
     cout = w.shape[-1]
     ho, wo = g.shape[1:3]
     if cout < 4 or ho * wo < TAPS_GRAD_FROM or min(min(p) for p in pads) < 0:
