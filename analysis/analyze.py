@@ -83,7 +83,7 @@ def analyze(out_dir, settings: AnalyzeSettings | None = None, *, progress: bool 
     c = next(r["c"] for r in rows if r["id"] == "A5")
     k = streets.index(cfg.street)
     lemma = _lemma1(dyn, c)
-    theory, u_star = _theorem2(curves, cfg, k, dyn)
+    theory, x2_dom, u_star = _theorem2(curves, cfg, k, dyn)
     scene = jp.Scene(camera, jp.get_street(cfg.street), leader)
     summ, x0s, empirical = _empirical(scene, synth, cfg, dyn, gain, out, progress)
     report = {
@@ -101,7 +101,7 @@ def analyze(out_dir, settings: AnalyzeSettings | None = None, *, progress: bool 
         "seconds": time.perf_counter() - t0,
     }
     _plot_assumptions(curves, k, out / "assumptions.png", cfg.controller)
-    _plot_uub(curves, u_star, theory, x0s, summ, dyn, out / "uub.png")
+    _plot_uub(x2_dom, u_star, theory, x0s, summ, dyn, out / "uub.png")
     report = json_ready(report)
     write_json(out / "report.json", report, indent=1)
     atomic_write(out / "report.md", lambda t: Path(t).write_text(markdown(report)))
@@ -165,17 +165,24 @@ def _lemma1(dyn, c: float) -> dict:
 
 
 def _theorem2(curves, cfg: AnalyzeSettings, k: int, dyn):
-    """Theorem 2's radius and bound from the exact control of street ``k`` and ε2 over the
-    swept x2 region (as the theorem needs it there); and that exact control."""
+    """Theorem 2's radius and bound from the exact control of street ``k`` and ε2, both over
+    the swept x2 region: the proof needs |u - u*| <= ε2 wherever it evaluates Φ and V, so the
+    domain is that region (holding x2 = 0), not the whole measured grid. Returns the result
+    and the domain's x2 (m) and exact control (N)."""
     gen = cfg.controller is jp.ErrorKind.GENERALIZED
     u_star = curves.u_star_gen[k] if gen else curves.u_star_plain[k]
     u_hat = curves.u_hat_gen[k] if gen else curves.u_hat_plain[k]
-    region = (curves.x2 >= cfg.x2_range[0]) & (curves.x2 <= cfg.x2_range[1])
+    # the domain must hold the equilibrium: a swept range on one side of it is widened to
+    # three grid steps past x2 = 0 (at least 5 grid points, wherever s̄ falls on the grid)
+    lo, hi = min(cfg.x2_range[0], -3 * cfg.s_step), max(cfg.x2_range[1], 3 * cfg.s_step)
+    region = (curves.x2 >= lo - 1e-9) & (curves.x2 <= hi + 1e-9)
+    x2, u_star_r = np.asarray(curves.x2)[region], np.asarray(u_star)[region]
     eps2_street = float(np.max(np.abs(u_hat - u_star)[region]))
-    theory = theorem2(curves.x2, u_star, eps2_street, m2=dyn.m2, alpha2=dyn.alpha2)
+    theory = theorem2(x2, u_star_r, eps2_street, m2=dyn.m2, alpha2=dyn.alpha2)
+    theory["x2_domain_m"] = [float(x2.min()), float(x2.max())]
     theory["eps2_all_streets_N"] = epsilon2(curves, cfg.controller)
     theory["eps2_whole_range_N"] = float(np.max(np.abs(u_hat - u_star)))
-    return theory, u_star
+    return theory, x2, u_star_r
 
 
 def _empirical(scene, synth, cfg: AnalyzeSettings, dyn, gain, out: Path, progress: bool):
@@ -219,8 +226,8 @@ def _comparison(theory: dict, empirical: dict) -> str:
         return f"empirical {emp_b:.2f} {'<=' if emp_b <= theo_b else '>'} theoretical {theo_b:.2f}"
     fl = theory["x2_floor_m"]
     return (
-        f"the theorem's bound is not established inside the measured domain (radius "
-        f"{theory['domain_radius']:.1f}): dV/dt may be positive out to r = "
+        f"the theorem's bound is not established inside its domain, the swept x2 range "
+        f"(radius {theory['domain_radius']:.1f}): dV/dt may be positive out to r = "
         f"{theory['radius']:.1f}, because the synthesis error ε2 = {theory['eps2_N']:.0f} N "
         f"is large: the bound needs |x3| >= ε2/α2 = {theory['x3_floor_mps']:.1f} m/s for "
         f"every choice of weights, and |u*(x2)| >= ε2 only beyond x2 = "
@@ -289,9 +296,11 @@ def _plot_assumptions(curves, k, path, kind):
     save_figure(path, fig)
 
 
-def _plot_uub(curves, u_star, theory, x0s, summ, dyn, path):
-    x2 = np.sort(curves.x2)
-    order = np.argsort(curves.x2)
+def _plot_uub(x2, u_star, theory, x0s, summ, dyn, path):
+    """Where Φ > 0 over Theorem 2's domain (``x2`` in m, the exact control ``u_star`` in N
+    there), the radii, and the empirical bound."""
+    order = np.argsort(x2)
+    x2 = x2[order]
     x3 = np.linspace(-15, 15, 241)
     X2, X3 = np.meshgrid(x2, x3)
     phi, _ = bound_terms((X2, X3), u_star[order], theory["eps2_N"], dyn.m2, dyn.alpha2,
@@ -330,7 +339,13 @@ def markdown(r: dict) -> str:
         f"# jaxpix analysis: s̄ = {s['sbar']:g} m, {s['leader']} leader, {s['street']}",
         "",
         f"Synthesizer: {r['checkpoint'].get('name')} ({r['checkpoint'].get('size')} px), "
-        f"controller: {s['controller']}, gain K = {s['gain']:g}. Generated in "
+        f"controller: {s['controller']}, gain "
+        + (
+            f"from {s['gain_file']} (mean {r['gain_mean']:.4g})"
+            if s.get("gain_file")
+            else f"K = {s['gain']:g}"
+        )
+        + ". Generated in "
         f"{r['seconds']:.0f} s.",
         "",
     ]
@@ -387,7 +402,8 @@ def markdown(r: dict) -> str:
         f"w2 = {t['w2']:.4g}, w3 = {t['w3']:.4g}, w4 = {t['w4']:.4g}.",
         "",
         f"Radius r outside which dV/dt <= 0: {fmt(t['radius'])}; ultimate bound (smallest level "
-        f"set of V containing that ball): {fmt(t['ultimate_bound'])} (grid domain radius "
+        f"set of V containing that ball): {fmt(t['ultimate_bound'])} (domain: the swept x2 range "
+        f"{t['x2_domain_m'][0]:g} to {t['x2_domain_m'][1]:g} m, where ε2 holds; radius "
         f"{t['domain_radius']:.3g}).",
         "",
         f"Empirical: {e['runs']} runs of the learned loop, {e['collisions']} collisions, "

@@ -64,10 +64,17 @@ def _non_finite(state) -> tuple[int, int]:
     return bad, total
 
 
-def save_checkpoint(directory, step: int, state, config: dict, *, max_to_keep: int = 3) -> None:
+def save_checkpoint(
+    directory, step: int, state, config: dict, *, max_to_keep: int = 3, replace: bool = False
+) -> None:
     """Save ``state`` (a pytree of arrays) and ``config`` (JSON-ready) as step ``step``, then
     seal it with its checksums. Non-finite values are refused (``JaxpixError``) and nothing
-    is written: the checkpoints already in ``directory`` stay as they were."""
+    is written: the checkpoints already in ``directory`` stay as they were.
+
+    ``replace``: for a directory that holds one artifact (an export, the best gain so far),
+    the new save supersedes every step at ``step`` or later (a rerun, a resumed tuning run
+    that found its best again or earlier): they are moved aside, and removed once the new
+    step is sealed. Without it, saving over a sealed step is refused."""
     bad, total = _non_finite(state)
     if bad:
         raise JaxpixError(
@@ -75,21 +82,71 @@ def save_checkpoint(directory, step: int, state, config: dict, *, max_to_keep: i
             "not finite (NaN or inf); the checkpoints already there are kept; lower the "
             "learning rate or check the inputs"
         )
+    root = Path(directory).absolute()
     stale = _step_dir(directory, step)
     if stale.is_dir() and not is_sealed(directory, step):
         # a save of this step that a kill cut short (resume_step skipped it): orbax refuses
         # to save over an existing step, and nothing in it was ever trusted
         shutil.rmtree(stale)
-    with _manager(directory, create=True, max_to_keep=max_to_keep) as mngr:
-        mngr.save(
-            int(step),
-            args=ocp.args.Composite(
-                state=ocp.args.StandardSave(state), config=ocp.args.JsonSave(config)
-            ),
-            force=True,
+    aside = []
+    if replace and root.is_dir():
+        for old in root.glob(f".*{_ASIDE}"):  # left by a replacing save that was killed
+            shutil.rmtree(old, ignore_errors=True)
+        later = [s for s in _steps(root) if s >= int(step)]
+        for s in later:  # all checked before any is moved
+            kind = _saved_kind(directory, s)
+            if kind is not _UNREADABLE and kind != config.get("kind"):
+                raise JaxpixError(
+                    f"{str(directory)!r} holds another kind of checkpoint at step {s} "
+                    f"({kind or 'a training run'}); save into another directory"
+                )
+        for s in later:
+            aside.append(root / f".{s}{_ASIDE}")
+            _step_dir(directory, s).rename(aside[-1])  # one rename: atomic
+    elif stale.is_dir():
+        raise JaxpixError(
+            f"step {step} is already saved in {str(directory)!r}; delete that step's directory "
+            "or save into another directory"
         )
-        mngr.wait_until_finished()
+    try:
+        with _manager(directory, create=True, max_to_keep=max_to_keep) as mngr:
+            mngr.save(
+                int(step),
+                args=ocp.args.Composite(
+                    state=ocp.args.StandardSave(state), config=ocp.args.JsonSave(config)
+                ),
+                force=True,
+            )
+            mngr.wait_until_finished()
+    except Exception as e:  # orbax raises many types (a full disk, a permission)
+        msg = str(e).splitlines()[0] if str(e) else type(e).__name__
+        raise JaxpixError(
+            f"could not save step {step} to {str(directory)!r} ({msg[:160]}); check the "
+            "directory is writable and has space"
+        ) from None
     seal_checkpoint(directory, step)
+    for old in aside:
+        shutil.rmtree(old, ignore_errors=True)
+
+
+_ASIDE = ".replaced"
+_UNREADABLE = object()
+
+
+def _saved_kind(directory, step: int):
+    """The ``"kind"`` saved in step ``step``'s config (None for a training run's), or
+    ``_UNREADABLE`` for a step too damaged to say."""
+    try:
+        with _manager(directory, create=False) as mngr:
+            saved = mngr.restore(step, args=ocp.args.Composite(config=ocp.args.JsonRestore()))
+        return saved["config"].get("kind")
+    except Exception:
+        return _UNREADABLE
+
+
+def _steps(root: Path) -> list[int]:
+    """The step directories' numbers in ``root`` (orbax names them by the step)."""
+    return sorted(int(p.name) for p in root.iterdir() if p.is_dir() and p.name.isdigit())
 
 
 def seal_checkpoint(directory, step: int | None = None) -> Path:
@@ -155,14 +212,25 @@ def latest_step(directory) -> int | None:
 
 def resume_step(directory) -> int | None:
     """The step a run resumes from: the newest *sealed* step. A newer step without checksums
-    is a save that a kill cut short; it is skipped with a warning (the run saves it again)."""
+    is a save that a kill cut short; it is skipped with a warning (the run saves it again).
+    With no sealed step at all, None (start afresh), with a warning."""
     if not Path(directory).is_dir():
         return None
     with _manager(directory, create=False) as mngr:
         steps = sorted(mngr.all_steps(), reverse=True)
     sealed = [s for s in steps if is_sealed(directory, s)]
-    if not steps or not sealed:
-        return steps[0] if steps else None  # nothing sealed: restoring it explains why
+    if not steps:
+        return None
+    if not sealed:
+        # a kill during the first save's sealing: nothing here was ever trusted, and the
+        # run's first save replaces it
+        warnings.warn(
+            f"no step in {str(directory)!r} was sealed (step {steps[0]}'s save was cut "
+            "short); starting from step 0 (to keep a step you trust, adopt it first with "
+            "jaxpix.seal_checkpoint)",
+            stacklevel=2,
+        )
+        return None
     if sealed[0] != steps[0]:
         warnings.warn(
             f"step {steps[0]} in {str(directory)!r} was not sealed (its save was cut short); "
@@ -188,22 +256,34 @@ def restore_checkpoint(
     holds: str = "a model with config",
     fix: str = "load it with its own config or train a new one",
     step: int | None = None,
+    legacy: tuple[str, ...] = (),
 ):
     """Restore ``(state, step, saved_config)`` from step ``step`` (default: the newest) in
     ``directory``, after verifying its checksums. ``like`` is a pytree with the state's
     structure, shapes and dtypes (arrays or ShapeDtypeStructs). With ``config`` given, the
-    saved config must equal it; ``holds`` and ``fix`` word the error when it does not."""
+    saved config must equal it; ``holds`` and ``fix`` word the error when it does not.
+    ``legacy``: keys of ``config`` that checkpoints of earlier versions lack; one that lacks
+    them is compared without them, with a warning."""
     step = verify_checkpoint(directory, step)
     abstract = jax.tree_util.tree_map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype), like)
     try:
         with _manager(directory, create=False) as mngr:
             saved = mngr.restore(step, args=ocp.args.Composite(config=ocp.args.JsonRestore()))
             saved_config = saved["config"]
-            if config is not None and saved_config != config:
-                raise JaxpixError(
-                    f"checkpoint in {str(directory)!r} holds {holds} {saved_config}, "
-                    f"not {config}; {fix}"
-                )
+            if config is not None:
+                missing = [k for k in legacy if k in config and k not in saved_config]
+                want = {k: v for k, v in config.items() if k not in missing}
+                if saved_config != want:
+                    raise JaxpixError(
+                        f"checkpoint in {str(directory)!r} holds {holds} {saved_config}, "
+                        f"not {want}; {fix}"
+                    )
+                if missing:
+                    warnings.warn(
+                        f"checkpoint in {str(directory)!r} predates recording "
+                        f"{', '.join(missing)}; resuming without checking them",
+                        stacklevel=2,
+                    )
             out = mngr.restore(
                 step, args=ocp.args.Composite(state=ocp.args.StandardRestore(abstract))
             )

@@ -133,8 +133,7 @@ class _Names:
     def _ok(self, name: str) -> bool:
         if name.lower() in self.allowed():
             return True
-        digits = name.lstrip("-")
-        return self.seeds and digits.isascii() and digits.isdigit() and abs(int(name)) < 2**31
+        return self.seeds and name.isascii() and name.isdigit() and int(name) < 2**31
 
     def __call__(self, text: str):
         # a list skips empty items ("downtown," is one street), as it always did

@@ -13,7 +13,9 @@ import json
 import math
 import os
 import shutil
+import signal
 import tempfile
+import threading
 from pathlib import Path
 
 import numpy as np
@@ -117,20 +119,42 @@ def _merge(stage: Path, path: Path, given: str) -> None:
                     f"{str(Path(given) / entry.name)!r} is {kind}, where this run writes "
                     f"{'a directory' if entry.is_dir() else 'a file'}; move it or choose another -o"
                 )
-        for entry in entries:
-            target = path / entry.name
-            if entry.is_dir() and target.is_dir():
-                old = Path(tempfile.mkdtemp(dir=path, prefix=f".{entry.name}.old-"))
-                os.rename(target, old / entry.name)
-                os.rename(entry, target)
-                shutil.rmtree(old, ignore_errors=True)
-            else:
-                os.replace(entry, target)
+        with _signals_held():
+            for entry in entries:
+                target = path / entry.name
+                if entry.is_dir() and target.is_dir():
+                    old = Path(tempfile.mkdtemp(dir=path, prefix=f".{entry.name}.old-"))
+                    os.rename(target, old / entry.name)
+                    os.rename(entry, target)
+                    shutil.rmtree(old, ignore_errors=True)
+                else:
+                    os.replace(entry, target)
     except OSError as e:
         raise JaxpixError(f"cannot write into {given!r}: {e.strerror or e}") from None
     finally:
         fcntl.flock(fd, fcntl.LOCK_UN)
         os.close(fd)
+
+
+@contextlib.contextmanager
+def _signals_held():
+    """SIGTERM and Ctrl-C wait until the block is done, then act as they would have: raised
+    between two of a merge's moves, they would leave a mix of two runs (or a subdirectory
+    moved aside). A mask cannot do it: the process's other threads (XLA's) would take the
+    signal. Only the main thread can set handlers; elsewhere the block runs as it is."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    caught: list[int] = []
+    held = (signal.SIGTERM, signal.SIGINT)
+    previous = {s: signal.signal(s, lambda signum, frame: caught.append(signum)) for s in held}
+    try:
+        yield
+    finally:
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+        if caught:
+            signal.raise_signal(caught[0])
 
 
 def _umask() -> int:

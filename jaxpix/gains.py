@@ -153,7 +153,7 @@ def save_gain(directory, gain, camera: Camera, step: int = 0, extra: dict | None
         "height": camera.height,
         **(extra or {}),
     }
-    save_checkpoint(directory, step, gain, meta, max_to_keep=2)
+    save_checkpoint(directory, step, gain, meta, max_to_keep=2, replace=True)
 
 
 def load_gain(directory, camera: Camera):

@@ -97,5 +97,5 @@ def export_synthesizer(train_dir, out_dir, *, data: dict | None = None) -> Path:
     out_meta = {**meta, "kind": "params", "trained_steps": step}
     if data is not None:
         out_meta["data"] = data
-    save_checkpoint(out_dir, step, synth.params, out_meta, max_to_keep=1)
+    save_checkpoint(out_dir, step, synth.params, out_meta, max_to_keep=1, replace=True)
     return Path(out_dir)

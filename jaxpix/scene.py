@@ -435,6 +435,8 @@ def _block_colours(rng, facade) -> np.ndarray:
 def make_street(seed: int, style: str | None = None) -> Street:
     """A street drawn from ``seed`` (numpy's generator, so it is the same on every machine).
     ``style`` picks one of the presets' ranges; by default the seed picks the style too."""
+    if isinstance(seed, bool) or not 0 <= int(seed) < 2**63:
+        raise JaxpixError(f"a street seed must be a whole number >= 0, got {seed!r}")
     rng = np.random.default_rng(int(seed))
     if style is None:
         style = list(_STYLES)[int(rng.integers(len(_STYLES)))]
@@ -515,11 +517,12 @@ def get_street(street: str | int | Street) -> Street:
         style, seed = STREETS[key]
         return make_street(seed, style)
     try:
-        return make_street(int(key))
+        seed = int(key)
     except ValueError:
         raise JaxpixError(
-            f"unknown street {street!r}; use a name ({', '.join(STREETS)}) or an integer seed"
+            f"unknown street {street!r}; use a name ({', '.join(STREETS)}) or an integer seed >= 0"
         ) from None
+    return make_street(seed)
 
 
 # ---------------------------------------------------------------------------------------------

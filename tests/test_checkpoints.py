@@ -208,6 +208,46 @@ def test_a_save_cut_short_is_refused_on_load_and_skipped_on_resume(tmp_path):
     assert verify_checkpoint(tmp_path / "ck") == 2
 
 
+def test_an_artifact_save_replaces_the_same_and_later_steps_and_nothing_else(tmp_path):
+    """``replace=True`` (an export, the best gain): a rerun at the same step, or a best found
+    at an earlier step after a resume, becomes the newest step; a plain save over a sealed
+    step, and a replacing save over another kind of checkpoint, are refused."""
+    from jaxpix.checkpoints import restore_raw
+
+    meta = {"kind": "gain"}
+    one = lambda v: {"g": np.full(3, v, np.float32)}  # noqa: E731
+    save_checkpoint(tmp_path / "g", 10, one(1), meta, max_to_keep=2, replace=True)
+    save_checkpoint(tmp_path / "g", 10, one(2), meta, max_to_keep=2, replace=True)
+    state, step, _ = restore_raw(tmp_path / "g")
+    assert step == 10 and sorted(p.name for p in (tmp_path / "g").iterdir()) == ["10"]
+    np.testing.assert_array_equal(state["g"], one(2)["g"])
+    (tmp_path / "g" / ".10.replaced").mkdir()  # a replacing save killed mid-way left it
+    save_checkpoint(tmp_path / "g", 8, one(3), meta, max_to_keep=2, replace=True)
+    assert sorted(p.name for p in (tmp_path / "g").iterdir()) == ["8"]
+    state, step, _ = restore_raw(tmp_path / "g")
+    assert step == 8
+    np.testing.assert_array_equal(state["g"], one(3)["g"])
+    save_checkpoint(tmp_path / "g", 9, one(4), meta, max_to_keep=2, replace=True)
+    assert latest_step(tmp_path / "g") == 9 and (tmp_path / "g" / "8").is_dir()  # older kept
+    with pytest.raises(jp.JaxpixError, match="step 9 is already saved"):
+        save_checkpoint(tmp_path / "g", 9, one(5), meta)
+    save_checkpoint(tmp_path / "run", 9, _state(), META)
+    with pytest.raises(jp.JaxpixError, match="another kind of checkpoint at step 9"):
+        save_checkpoint(tmp_path / "run", 9, one(5), meta, replace=True)
+    assert jp.verify_checkpoint(tmp_path / "run") == 9  # untouched
+
+
+def test_a_first_save_cut_short_restarts_the_run_with_a_warning(tmp_path):
+    from jaxpix.checkpoints import resume_step
+
+    save_checkpoint(tmp_path / "ck", 4, _state(), META)
+    (tmp_path / "ck" / "4" / "jaxpix-checksums.json").unlink()  # killed while sealing
+    with pytest.warns(UserWarning, match="no step .* was sealed.*starting from step 0"):
+        assert resume_step(tmp_path / "ck") is None
+    save_checkpoint(tmp_path / "ck", 4, _state(), META)  # the restarted run's first save
+    assert jp.verify_checkpoint(tmp_path / "ck") == 4
+
+
 def test_a_training_stage_that_diverges_stops_and_keeps_its_last_good_checkpoint(tmp_path):
     """A stage whose parameters turn NaN (while its reported loss is still finite) stops with
     one line at its next checkpoint; the one before is kept and a resume starts from it."""

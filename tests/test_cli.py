@@ -85,6 +85,7 @@ def test_gallery(tmp_path):
         (["render", "--spacing", "0"], "spacing"),
         (["render", "--spacing", "nan"], "spacing"),
         (["render", "--street", "atlantis"], "unknown street"),
+        (["render", "--street", "-5"], "unknown street '-5'"),
         (["render", "--leader", "mauve"], "argument --leader: invalid choice: 'mauve'"),
         (["simulate", "--leader", "none"], "argument --leader: invalid choice: 'none'"),
         (["simulate", "--mode", "fuzzy"], "argument --mode: invalid choice"),
@@ -348,6 +349,41 @@ def test_a_merge_that_would_clash_moves_nothing(tmp_path, capsys):
     assert "trajectory.csv" in err and "is a directory" in err and "\n" not in err, err
     assert ".partial" not in err
     assert sorted(p.name for p in out.iterdir()) == ["trajectory.csv"]
+
+
+def test_sigterm_during_a_merge_waits_until_every_output_is_in_place(tmp_path, monkeypatch):
+    """A SIGTERM that arrives between two of a merge's moves ends the command only once the
+    whole new set is in the directory (no mix of two runs, no subdirectory moved aside)."""
+    import signal
+
+    from jaxpix import cli
+    from jaxpix.files import staged_directory
+
+    out = tmp_path / "out"
+    (out / "sub").mkdir(parents=True)
+    for name in ("a.txt", "b.txt", "sub/old.txt"):
+        (out / name).write_text("old")
+    real_replace, sent = os.replace, []
+
+    def replace(src, dst):  # the signal lands after the first move
+        real_replace(src, dst)
+        if not sent:
+            sent.append(os.kill(os.getpid(), signal.SIGTERM))
+
+    monkeypatch.setattr(os, "replace", replace)
+    previous = signal.signal(signal.SIGTERM, cli._terminate)
+    try:
+        with pytest.raises(SystemExit):
+            with staged_directory(out) as stage:
+                for name in ("a.txt", "b.txt", "sub/new.txt"):
+                    (stage / name).parent.mkdir(exist_ok=True)
+                    (stage / name).write_text("new")
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+    assert sent
+    assert [(out / n).read_text() for n in ("a.txt", "b.txt")] == ["new", "new"]
+    assert sorted(p.name for p in (out / "sub").iterdir()) == ["new.txt"]  # replaced whole
+    assert sorted(p.name for p in out.iterdir()) == ["a.txt", "b.txt", "sub"]  # no .old-*
 
 
 @pytest.mark.slow

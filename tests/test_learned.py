@@ -255,6 +255,14 @@ def test_cli_synth_and_export(tmp_path, exported, trained, capsys):
     size = lambda d: sum(f.stat().st_size for f in d.rglob("*") if f.is_file())  # noqa: E731
     assert size(tmp_path / "e") < 0.8 * size(trained)  # no optimizer state
     assert jp.checkpoint_info(tmp_path / "e")["kind"] == "params"
+    # again into the same directory (a rerun): replaced, not refused
+    assert cli.main(["export", str(trained), "-o", str(tmp_path / "e")]) == 0
+    assert [p.name for p in (tmp_path / "e").iterdir()] == [
+        str(jp.checkpoint_info(trained)["step"])
+    ]
+    # never over a training run: its optimizer state would be lost
+    assert cli.main(["export", str(tmp_path / "e"), "-o", str(trained)]) == 2
+    assert "another kind of checkpoint" in capsys.readouterr().err
     assert cli.main(["export", str(tmp_path / "nowhere"), "-o", str(tmp_path / "f")]) == 2
     assert "no checkpoint" in capsys.readouterr().err
 
@@ -283,6 +291,9 @@ def test_analyze_report_has_every_number_and_no_nan(tmp_path, exported):
     lemma = saved["lemma1"]
     assert lemma["numerical"]["riccati_residual"] < 1e-6 and lemma["numerical"]["psd"]
     assert saved["theorem2"]["eps2_N"] >= 0 and saved["empirical"]["runs"] == 4
+    # Theorem 2 is evaluated where ε2 was measured, the swept x2 range, not the whole grid
+    lo, hi = saved["theorem2"]["x2_domain_m"]
+    assert -6.0 <= lo < 0 < hi <= 4.0 and saved["theorem2"]["domain_radius"] <= 4.0
     assert report["comparison"] and (tmp_path / "a" / "report.md").stat().st_size > 500
     # the control-space section: both error images, the metric's numbers for this case
     assert [c["kind"] for c in saved["control"]] == ["plain", "generalized"]
@@ -302,6 +313,8 @@ def test_analyze_every_run_collides(tmp_path, exported):
     )  # fmt: skip
     report = analyze(tmp_path / "c", settings, progress=False)
     assert report["empirical"]["collisions"] == 2
+    lo, hi = report["theorem2"]["x2_domain_m"]  # widened to hold the equilibrium
+    assert lo < 0 and 8.0 <= hi <= 8.5
     assert report["empirical"]["ultimate_bound"] is None
     assert "every run collided" in report["empirical"]["message"]
     assert "NaN" not in (tmp_path / "c" / "report.json").read_text()

@@ -280,6 +280,8 @@ def test_pitch_keeps_image_valid(street):
         (lambda s: jp.render(jp.Camera(fov_deg=180.0), s, RED, 5.0), "fov"),
         (lambda s: jp.render(jp.Camera(fov_deg=0.0), s, RED, 5.0), "fov"),
         (lambda s: jp.get_street("atlantis"), "unknown street"),
+        (lambda s: jp.get_street(-5), "street seed must be a whole number >= 0"),
+        (lambda s: jp.get_street("-5"), "street seed must be a whole number >= 0"),
         (lambda s: jp.get_leader("mauve"), "unknown leader colour"),
         (lambda s: jp.render(CAM, s, jp.Leader(colour=(2.0, 0, 0)), 5.0), "colour"),
     ],

@@ -1,5 +1,6 @@
 """The rendered training set and the training step."""
 
+import dataclasses
 import json
 
 import jax
@@ -100,8 +101,23 @@ def test_training_resumes_from_its_checkpoint(tmp_path):
     with pytest.raises(jp.JaxpixError, match="schedule"):
         train(run, config="tiny", steps=8, batch=4, data=data, schedule="cosine",
               progress=False)  # fmt: skip
+    # nor can another batch size, learning rate or data set: each step would get other
+    # batches or another rate than the run it continues
+    for change in ({"batch": 2}, {"lr": 1e-4}, {"data": dataclasses.replace(data, s_step=1.0)}):
+        with pytest.raises(jp.JaxpixError, match="holds a run with settings"):
+            train(run, steps=8, **{**kw, **change})
     steps = [json.loads(line)["step"] for line in (run / "log.jsonl").read_text().splitlines()]
     assert steps == [2, 4, 6]
+    # a checkpoint from before the settings were recorded resumes, and says so
+    from jaxpix.checkpoints import save_checkpoint
+    from jaxpix.train.loop import CONFIGS
+
+    cfg = CONFIGS["tiny"]
+    old = tmp_path / "old"
+    state = init_state(cfg, optax.adam(1e-3), jax.random.key(0))
+    save_checkpoint(old, 2, state, {"config": "tiny", **cfg.to_meta(), "schedule": "constant"})
+    with pytest.warns(UserWarning, match="predates recording training"):
+        assert train(old, steps=4, **kw)["resumed_from"] == 2
     with pytest.raises(jp.JaxpixError, match="holds a model with config"):
         from jaxpix.checkpoints import restore_checkpoint
         from jaxpix.train.loop import CONFIGS

@@ -23,7 +23,7 @@ from tqdm.auto import tqdm
 from jaxpix.checkpoints import restore_checkpoint, resume_step, save_checkpoint
 from jaxpix.dataset import DataConfig, make_dataset
 from jaxpix.errors import JaxpixError, as_enum
-from jaxpix.files import atomic_write
+from jaxpix.files import atomic_write, json_ready
 from jaxpix.scene import HELDOUT_STREETS
 from jaxpix.synthesizer import SynthConfig
 from jaxpix.train.trainer import init_state, l1_loss, make_train_step
@@ -88,10 +88,17 @@ def train(
     ``schedule``: "constant" (the paper's) or "cosine" (decay to 0 at ``steps``)."""
     cfg = get_config(config)
     schedule = as_enum(Schedule, schedule, "schedule")
-    # the schedule shapes the optimizer state: resuming with another one must say so plainly
-    # (not fail later as an unreadable, "corrupt" checkpoint)
-    meta = {"config": config, **cfg.to_meta(), "schedule": schedule}
     data = data or DataConfig(size=cfg.size)
+    # the schedule shapes the optimizer state: resuming with another one must say so plainly
+    # (not fail later as an unreadable, "corrupt" checkpoint); the rest decides which batch
+    # and which learning rate each step gets, so a resume with other values would silently
+    # be another run. (``steps`` only matters to the cosine schedule: a constant-rate run may
+    # be extended.)
+    data_meta = json_ready(dataclasses.asdict(data))
+    training = {"lr": lr, "batch": batch, "seed": seed, "data": data_meta}
+    if schedule is Schedule.COSINE:
+        training["steps"] = steps
+    meta = {"config": config, **cfg.to_meta(), "schedule": schedule, "training": training}
     if data.size != cfg.size:
         raise JaxpixError(f"data size {data.size} does not match the network's {cfg.size}")
     held = dataclasses.replace(data, streets=HELDOUT_STREETS[: max(1, len(data.streets))])
@@ -104,7 +111,15 @@ def train(
     state = init_state(cfg, opt, jax.random.key(seed))
     start = 0
     if (resume := resume_step(out)) is not None:
-        state, start, _ = restore_checkpoint(out, state, meta, step=resume)
+        state, start, _ = restore_checkpoint(
+            out,
+            state,
+            meta,
+            step=resume,
+            holds="a run with settings",
+            fix="resume it with the same settings, or train into another directory",
+            legacy=("training",),
+        )
     per_epoch = len(ds) // batch
     log = out / "log.jsonl"
     lines = log.read_text().splitlines() if log.exists() else []
