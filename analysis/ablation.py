@@ -33,19 +33,30 @@ from jaxpix.files import atomic_write, json_ready, write_json
 SCENARIOS = ("seed", "road")
 
 
-def _fig9(out: Path, scenario: str, references, checkpoint, progress, size=None) -> dict:
-    """The Fig. 9 runs of one reference (generalized error); reused from ``out`` when it holds
-    them already for the same checkpoint (an interrupted ablation resumes). ``size``: the
-    camera's pixels a side (default: the synthesizer's, 64 px for the oracle alone)."""
+def _fig9_source(references, checkpoint, size=None) -> dict:
+    """What a set of Fig. 9 runs was computed from: cached runs are reused only for an equal
+    record (the references, the resolution, and the learned model's path, step, data and the
+    fingerprint of its parameters)."""
     source = {"references": list(references), "checkpoint": None}
     if size is not None:  # left out at the default, so earlier runs' records still match
         source["size"] = size
     if "learned" in references:
         info = jp.checkpoint_info(checkpoint)
+        # the fingerprint too: another model exported into the same directory at the same
+        # step must not reuse this one's runs
         source["checkpoint"] = {"path": str(checkpoint or "shipped"), "step": info["step"],
-                                "data": info.get("data")}  # fmt: skip
+                                "data": info.get("data"),
+                                "fingerprint": fingerprint(checkpoint)}  # fmt: skip
+    return json_ready(source)
+
+
+def _fig9(out: Path, scenario: str, references, checkpoint, progress, size=None) -> dict:
+    """The Fig. 9 runs of one reference (generalized error); reused from ``out`` when it holds
+    them already for the same checkpoint (an interrupted ablation resumes). ``size``: the
+    camera's pixels a side (default: the synthesizer's, 64 px for the oracle alone)."""
+    source = _fig9_source(references, checkpoint, size)
     src = out / "source.json"
-    cached = src.exists() and json.loads(src.read_text()) == json_ready(source)
+    cached = src.exists() and json.loads(src.read_text()) == source
     if cached and (out / "fig9.json").exists() and (out / "fig9_spacing.npz").exists():
         rows = json.loads((out / "fig9.json").read_text())
     else:
@@ -94,9 +105,11 @@ def loop_columns(learned: dict, oracle: dict) -> dict:
             float(np.percentile(np.abs(learned["spacing"][i] - oracle["spacing"][i]), 95))
             for i in idx
         ]
-        out[f"p95_vs_oracle_{sbar:g}_m"] = max(p95)
+        out[f"p95_vs_oracle_{sbar:g}_m"] = openloop.worst(p95)  # a run off the floats: inf
         out[f"p95_vs_oracle_{sbar:g}_by_case_m"] = p95
     out["collisions"] = sum(r["collided"] for r in learned["rows"])
+    # a NaN spacing is never below s_min: such a run is no collision, and no evidence
+    out["non_finite_runs"] = sum(not r.get("finite", True) for r in learned["rows"])
     return out
 
 
@@ -135,7 +148,7 @@ def evaluate_row(name: str, checkpoint, out: Path, oracle: dict, *, quick=False,
         for r in control["rows"]
         if r["split"] == "held-out street and colour" and r["kind"] == "generalized"
     ]
-    worst = lambda sel, k: float(max(np.inf if r[k] is None else r[k] for r in sel))  # noqa: E731
+    worst = lambda sel, k: openloop.worst(r[k] for r in sel)  # noqa: E731
     res = {
         "name": name,
         "checkpoint": str(checkpoint) if checkpoint else "shipped",
@@ -187,7 +200,9 @@ COLUMNS = (
 
 def _get(row, key):
     if key == "collisions":
-        return sum(row[sc]["collisions"] for sc in SCENARIOS)
+        n = sum(row[sc]["collisions"] for sc in SCENARIOS)
+        off = sum(row[sc].get("non_finite_runs", 0) for sc in SCENARIOS)
+        return f"{n}, and {off} runs off the floats" if off else n
     v = row
     for part in key.split("."):
         v = v.get(part) if isinstance(v, dict) else None

@@ -51,17 +51,36 @@ def stopping_distance(v: float, decel: float, drag: float) -> float:
     return v / drag - decel / drag**2 * math.log1p(drag * v / decel)
 
 
+def _position(t, v, decel: float, drag: float):
+    """Distance (m) covered by time ``t`` (s) from ``v`` m/s under ``dv/dt = -(decel + drag
+    v)``, standing still once stopped."""
+    if v <= 0:
+        return np.zeros_like(t)
+    if drag <= 1e-12:
+        stop = v / decel if decel > 0 else math.inf
+        tt = np.minimum(t, stop)
+        return v * tt - 0.5 * decel * tt**2
+    c = decel / drag
+    stop = math.log1p(drag * v / decel) / drag if decel > 0 else math.inf
+    tt = np.minimum(t, stop)
+    return (v + c) * -np.expm1(-drag * tt) / drag - c * tt
+
+
 def kinematic_floor(dyn: jp.CarFollowing, v_follower: float, decel: float, v_leader=None):
     """The smallest gap (m) at which a follower at ``v_follower`` m/s, braking with all its
     force and its drag from the moment the leader (at ``v_leader``, default the same speed)
-    starts braking at ``decel`` m/s^2 (plus drag), still stops short of it; 0 when it does at
-    any gap."""
+    starts braking at ``decel`` m/s^2 (plus drag), never reaches it: the largest lead the
+    follower gains at any time, not only where both have stopped (a faster follower that
+    brakes harder can come closest on the way); 0 when it never gains."""
     v_leader = v_follower if v_leader is None else v_leader
-    leader = stopping_distance(v_leader, decel, float(dyn.alpha1 / dyn.m1))
-    follower = stopping_distance(
-        v_follower, float(dyn.force_max / dyn.m2), float(dyn.alpha2 / dyn.m2)
-    )
-    return max(0.0, follower - leader)
+    a_f, k_f = float(dyn.force_max / dyn.m2), float(dyn.alpha2 / dyn.m2)
+    k_l = float(dyn.alpha1 / dyn.m1)
+    v = max(v_follower, 0.0)
+    t_stop = math.log1p(k_f * v / a_f) / k_f if k_f > 1e-12 else v / a_f
+    # the follower's lead only shrinks once it stands still: its largest lead is before then
+    t = np.linspace(0.0, t_stop, 4001) if t_stop > 0 else np.zeros(1)
+    lead = _position(t, v_follower, a_f, k_f) - _position(t, v_leader, decel, k_l)
+    return max(0.0, float(lead.max()))
 
 
 @functools.partial(jax.jit, static_argnames=("cfg", "k_brake"))
@@ -76,6 +95,32 @@ def _runs(scene, dyn, ctrl, ref, inits, *, cfg, k_brake):
                 tr.v2[k])  # fmt: skip
 
     return jax.vmap(one)(inits)
+
+
+def classify(dyn, runs: dict, decel: float, at: float, s_min: float) -> tuple[dict, dict]:
+    """One sweep's row from its runs (``runs``: per run, the minimum spacing, collision flag
+    and time, and the gap and both speeds at the brake's onset): its collision rate and each
+    collision's class (before braking, plant-bound: from a gap below ``kinematic_floor`` +
+    ``s_min``, loop-bound otherwise). Returns the row and the runs with their floors."""
+    col = np.asarray(runs["collided"], bool)
+    t_col, s_b = np.asarray(runs["t_collision_s"], float), np.asarray(runs["gap_at_brake_m"])
+    smin = np.asarray(runs["min_spacing_m"], float)
+    v1_b, v2_b = runs["leader_speed_at_brake_mps"], runs["follower_speed_at_brake_mps"]
+    floor = np.array([kinematic_floor(dyn, v2, decel, v1) + s_min
+                      for v1, v2 in zip(v1_b, v2_b, strict=True)])  # fmt: skip
+    before = col & (t_col < at)
+    plant_bound = col & ~before & (s_b < floor)
+    loop_bound = col & ~before & ~plant_bound
+    row = {
+        "decel_mps2": decel, "runs": int(col.size), "collision_rate": float(col.mean()),
+        "collisions_before_braking": int(before.sum()),
+        "collisions_plant_bound": int(plant_bound.sum()),
+        "collisions_loop_bound": int(loop_bound.sum()),
+        "min_spacing_m": float(smin.min()), "median_min_spacing_m": float(np.median(smin)),
+        "median_gap_at_brake_m": float(np.median(s_b)),
+        "median_floor_at_brake_m": float(np.median(floor)),
+    }  # fmt: skip
+    return row, {**runs, "kinematic_floor_m": floor}
 
 
 def run(
@@ -123,27 +168,14 @@ def run(
         arrays = _runs(scene, dyn, ctrls[ctrl_name], refs[ref_name], inits, cfg=cfg_d,
                     k_brake=k_brake)  # fmt: skip
         smin, col, t_col, s_b, v1_b, v2_b = (np.asarray(a, np.float64) for a in arrays)
-        col = col.astype(bool)
-        floor = np.array([kinematic_floor(base, v2, d, v1) + cfg.s_min
-                          for v1, v2 in zip(v1_b, v2_b, strict=True)])  # fmt: skip
-        before = col & (t_col < at)
-        plant_bound = col & ~before & (s_b < floor)
-        loop_bound = col & ~before & ~plant_bound
-        rows.append({
-            "reference": ref_name, "controller": ctrl_name, "decel_mps2": d,
-            "runs": int(col.size), "collision_rate": float(col.mean()),
-            "collisions_before_braking": int(before.sum()),
-            "collisions_plant_bound": int(plant_bound.sum()),
-            "collisions_loop_bound": int(loop_bound.sum()),
-            "min_spacing_m": float(smin.min()), "median_min_spacing_m": float(np.median(smin)),
-            "median_gap_at_brake_m": float(np.median(s_b)),
-            "median_floor_at_brake_m": float(np.median(floor)),
-        })  # fmt: skip
-        per_run[f"{ref_name}/{ctrl_name}@{d:g}"] = {
-            "min_spacing_m": smin, "collided": col, "t_collision_s": t_col,
+        run_d = {
+            "min_spacing_m": smin, "collided": col.astype(bool), "t_collision_s": t_col,
             "gap_at_brake_m": s_b, "leader_speed_at_brake_mps": v1_b,
-            "follower_speed_at_brake_mps": v2_b, "kinematic_floor_m": floor,
+            "follower_speed_at_brake_mps": v2_b,
         }  # fmt: skip
+        row, run_d = classify(base, run_d, d, at, cfg.s_min)
+        rows.append({"reference": ref_name, "controller": ctrl_name, **row})
+        per_run[f"{ref_name}/{ctrl_name}@{d:g}"] = run_d
     wall = time.perf_counter() - t0
     result = {
         "settings": {
@@ -229,7 +261,9 @@ def markdown(rows) -> str:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("-o", "--output", default="docs/braking")
-    ap.add_argument("--decels", default="0,1,2,3,4,6,8", help="m/s^2 (0: no braking)")
+    ap.add_argument(
+        "--decels", default="0,1,2,3,4,6,8", help="m/s^2 (0: off the throttle, coasting, no brake)"
+    )
     ap.add_argument("--references", default="oracle,learned")
     ap.add_argument("--controllers", default="P,PD")
     ap.add_argument("--grid", default="7x7")

@@ -24,7 +24,14 @@ import jaxpix as jp
 from jaxpix.analysis import fig9
 from jaxpix.analysis.analyze import AnalyzeSettings, analyze
 from jaxpix.analysis.animation import animate_run
-from jaxpix.files import atomic_write, figure, json_ready, save_figure, write_json
+from jaxpix.files import (
+    atomic_write,
+    cell_extent,
+    figure,
+    json_ready,
+    save_figure,
+    write_json,
+)
 
 DEMO_CASES = (("downtown", "red"), ("harbour", "blue"))
 
@@ -99,7 +106,7 @@ def _sweep_heatmap(npz: Path, path: Path, settings: AnalyzeSettings) -> None:
     fig, ax = figure(figsize=(6, 4.5))
     im = ax.imshow(
         err.T, origin="lower", aspect="auto", cmap="coolwarm",
-        extent=[*settings.x2_range, *settings.x3_range],
+        extent=cell_extent(settings.x2_range, n2, settings.x3_range, n3),
     )  # fmt: skip
     fig.colorbar(im, label="steady-state spacing error (m); blank = collision")
     ax.set_xlabel("initial x2 = s̄ - s (m)")

@@ -214,6 +214,8 @@ def _run_set(scenario, camera, cfg, batch, cases, sbars, ref_name, ref, kind):
             "equilibrium_spacing_m": s_eq,
             "collided": bool(trajs.collided[i]),
             "t_collision_s": float(trajs.t_collision[i]),
+            # a run whose state left the floats never "collides" (NaN < s_min is false)
+            "finite": bool(np.all(np.isfinite(np.asarray(trajs.x[i])))),
         })  # fmt: skip
         curves.append((ref_name, kind, street, colour, sbar, t, s))
     return rows, curves

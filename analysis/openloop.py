@@ -42,7 +42,22 @@ from jaxpix.quality import (
 from jaxpix.utils import nearest_root
 
 SBARS = (10.0, 15.0, 20.0, 25.0, 30.0)
-TRAINED_SBARS = (10.0, 20.0, 30.0)
+TRAINED_SBARS = (10.0, 20.0, 30.0)  # the paper's data set's
+
+
+def is_trained_sbar(sbar: float, info: dict | None) -> bool:
+    """Whether the synthesizer described by ``info`` (``checkpoint_info``) was trained for s̄
+    (m): inside its stream's range once fine-tuned on rendered batches, else one of its data
+    set's s̄ (the paper's three when ``info`` says neither)."""
+    info = info or {}
+    stream = info.get("stream") or {}
+    if stream.get("sbar_range"):
+        lo, hi = stream["sbar_range"]
+        return lo <= sbar <= hi
+    sbars = (info.get("data") or {}).get("sbars") or TRAINED_SBARS
+    return any(abs(sbar - s) < 1e-6 for s in sbars)
+
+
 HELDOUT_COLOURS = ("white", "black")
 NEW_POSITIONS = (137.0, 333.0)  # camera positions no training set draws exactly
 
@@ -91,10 +106,14 @@ def evaluate(
     cases: list[dict] | None = None,
     sbars=SBARS,
     s_grid=None,
+    info: dict | None = None,
     progress: bool = True,
 ) -> tuple[list[dict], dict]:
     """Rows (one per case and s̄) of L1, PSNR and equilibrium spacings, and the raw curves
-    of the last case for plotting."""
+    of the last case for plotting. ``info``: the synthesizer's ``checkpoint_info``, for which
+    s̄ it was trained at. The generalized error's equilibrium here uses the exactly rendered
+    background (y0 = the street without the car), isolating ŷ̄'s error; the loops and the
+    control-space report (``jaxpix.quality``) synthesize y0 = I_Syn(40 m, y) as well."""
     cases = default_cases() if cases is None else cases
     s_grid = np.arange(5.5, 40.0 + 1e-9, 0.25) if s_grid is None else np.asarray(s_grid)
     size = synth.config.size
@@ -121,7 +140,7 @@ def evaluate(
                 {
                     **case,
                     "sbar_m": float(sbar),
-                    "trained_sbar": bool(float(sbar) in TRAINED_SBARS),
+                    "trained_sbar": is_trained_sbar(float(sbar), info),
                     "l1": float(np.abs(err).mean()),
                     "psnr_db": float(psnr(hat[b], ybar[b][None], axis=(1, 2, 3)).mean()),
                     "copy_l1": float(np.abs(copy).mean()),
@@ -259,6 +278,17 @@ def control_cases(quick: bool = False) -> list[Case]:
     return [Case(c["street"], c["colour"], c["position"], c["split"]) for c in default_cases(quick)]
 
 
+def worst(values, default: float | None = None) -> float:
+    """The largest of ``values`` (a metric over cases). None, a missing root, counts as
+    infinitely wrong, and so does a NaN (a case that left the floats), which Python's ``max``
+    would pass over or not depending on the order. ``default``: the result for no values
+    (else an error)."""
+    vals = [np.inf if v is None or np.isnan(v) else float(v) for v in values]
+    if not vals and default is not None:
+        return default
+    return float(np.max(vals))
+
+
 def worst_noff(rows: list[dict]) -> float:
     """The worst no-feedforward equilibrium error over the cases where the oracle has one (a
     learned curve without it counts as infinitely wrong); NaN where no case's oracle has
@@ -267,8 +297,7 @@ def worst_noff(rows: list[dict]) -> float:
     has = [r for r in rows if r["eq_noff_oracle_m"] is not None]
     if not has:
         return float("nan")
-    return float(max(np.inf if r["eq_noff_rel_error"] is None else r["eq_noff_rel_error"]
-                     for r in has))  # fmt: skip
+    return worst(r["eq_noff_rel_error"] for r in has)
 
 
 def summarize_control(rows: list[dict]) -> list[dict]:
@@ -281,21 +310,19 @@ def summarize_control(rows: list[dict]) -> list[dict]:
             for sbar in sorted({r["sbar_m"] for r in rows if r["split"] == split}):
                 key = (split, sbar, kind)
                 sel = [r for r in rows if (r["split"], r["sbar_m"], r["kind"]) == key]
-                worst = lambda k, sel=sel: float(  # noqa: E731
-                    max(np.inf if r[k] is None else r[k] for r in sel)
-                )
+                worst_of = lambda k, sel=sel: worst(r[k] for r in sel)  # noqa: E731
                 out.append({
                     "split": split, "kind": kind, "sbar_m": sbar, "cases": len(sel),
-                    "max_du_N": worst("max_du_N"),
-                    "max_du_saturated_N": worst("max_du_saturated_N"),
+                    "max_du_N": worst_of("max_du_N"),
+                    "max_du_saturated_N": worst_of("max_du_saturated_N"),
                     "rms_du_N": float(np.sqrt(np.mean([r["rms_du_N"] ** 2 for r in sel]))),
-                    "worst_eq_ff_rel": worst("eq_ff_rel_error"),
+                    "worst_eq_ff_rel": worst_of("eq_ff_rel_error"),
                     "worst_eq_noff_rel": worst_noff(sel),
                     "noff_oracle_roots": sum(r["eq_noff_oracle_m"] is not None for r in sel),
                     "min_noff_tolerance_N": min((r["noff_tolerance_N"] for r in sel
                                                  if r["noff_tolerance_N"] is not None),
                                                 default=float("nan")),
-                    "worst_du_over_noff_tolerance": max(
+                    "worst_du_over_noff_tolerance": worst(
                         (r["du_over_noff_tolerance"] for r in sel
                          if r.get("du_over_noff_tolerance") is not None),
                         default=float("nan")),
@@ -313,14 +340,14 @@ def control_targets(rows: list[dict], eps2: float, eps2_today: float = 2342.0) -
     gen = [r for r in rows if r["kind"] == "generalized"]
     held = [r for r in gen if r["split"] == "held-out street"]
     held_col = [r for r in gen if r["split"] == "held-out street and colour"]
-    worst = lambda sel, k: float(max(np.inf if r[k] is None else r[k] for r in sel))  # noqa: E731
+    worst_of = lambda sel, k: worst(r[k] for r in sel)  # noqa: E731
     checks = [
         ("equilibrium with feedforward within 5 % of s̄, held-out streets",
-         worst(held, "eq_ff_rel_error"), 0.05),
+         worst_of(held, "eq_ff_rel_error"), 0.05),
         ("equilibrium without feedforward within 5 % of the oracle's, held-out streets",
          worst_noff(held), 0.05),
         ("equilibrium with feedforward within 10 % of s̄, held-out colours",
-         worst(held_col, "eq_ff_rel_error"), 0.10),
+         worst_of(held_col, "eq_ff_rel_error"), 0.10),
         ("equilibrium without feedforward within 10 % of the oracle's, held-out colours",
          worst_noff(held_col), 0.10),
         ("cases with a wrong-sign spacing (>= 1 m from s̄), all splits",
@@ -428,6 +455,7 @@ def run(out_dir, *, checkpoint=None, quick: bool = False, progress: bool = True)
         synth,
         cases=default_cases(quick),
         s_grid=np.arange(5.5, 40.0 + 1e-9, 1.0 if quick else 0.25),
+        info=jp.checkpoint_info(checkpoint),
         progress=progress,
     )
     summary = summarize_rows(rows)

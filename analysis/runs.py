@@ -16,6 +16,7 @@ import jaxpix as jp
 from jaxpix.dynamics import parse_profile
 from jaxpix.errors import as_enum
 from jaxpix.files import (
+    cell_extent,
     figure,
     json_ready,  # noqa: F401 (re-exported: its home was here)
     save_figure,
@@ -220,7 +221,7 @@ def sweep_run(
         origin="lower",
         aspect="auto",
         cmap="viridis",
-        extent=(x2_range[0], x2_range[1], x3_range[0], x3_range[1]),
+        extent=cell_extent(x2_range, grid[0], x3_range, grid[1]),
     )
     if collided.any():
         g2, g3 = np.meshgrid(

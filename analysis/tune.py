@@ -176,7 +176,20 @@ def compare_runs(dirs) -> str:
             "ultimate bound (m)", "collisions"]  # fmt: skip
     lines = ["| gain (held-out test episodes) | " + " | ".join(head) + " | vs best scalar |",
              "|---|" + "---|" * (len(keys) + 1)]  # fmt: skip
+    dirs = list(dirs)
     reports = [json.loads((Path(d) / "tune.json").read_text()) for d in dirs]
+    # one table only over the same test episodes and loop: the tuned settings may differ
+    tuned = {"param", "steps", "lr", "autodiff"}
+    shared = [{k: v for k, v in r["settings"].items() if k not in tuned} for r in reports]
+    for d, other in zip(dirs[1:], shared[1:], strict=True):
+        diff = sorted(
+            k for k in shared[0].keys() | other.keys() if shared[0].get(k) != other.get(k)
+        )
+        if diff:
+            raise jp.JaxpixError(
+                f"{str(d)!r} was tuned with other {', '.join(diff)} than {str(dirs[0])!r}: its "
+                "test episodes or loop differ; compare runs made with the same settings"
+            )
 
     def cells(row):
         return ["none" if row[k] is None else f"{row[k]:.3g}" for k in keys]

@@ -198,6 +198,18 @@ def figure(*args, figsize=None, **kw):
     return fig, fig.subplots(*args, **kw)
 
 
+def cell_extent(x_range, nx: int, y_range, ny: int) -> tuple[float, float, float, float]:
+    """``imshow``'s extent for an (nx, ny) grid whose points run from ``x_range[0]`` to
+    ``x_range[1]`` (and likewise y): each cell centred on its point, not the end points on
+    the image's edges (half a cell off)."""
+
+    def edges(lo, hi, n):
+        half = (hi - lo) / (n - 1) / 2 if n > 1 else 0.5
+        return lo - half, hi + half
+
+    return (*edges(*x_range, nx), *edges(*y_range, ny))
+
+
 def save_figure(path: str | os.PathLike, fig, dpi: int = 100) -> Path:
     """``fig`` as a PNG at ``path``, written atomically."""
     return atomic_write(path, lambda tmp: fig.savefig(tmp, format="png", dpi=dpi))

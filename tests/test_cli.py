@@ -417,3 +417,14 @@ def test_warnings_are_one_line_and_lists_skip_empty_items(capsys):
     assert err == "jaxpix streets: warning: step 9 was not sealed; resuming from step 8"
     names = cli._Names(cli._streets, "street", seeds=True, many=True)
     assert names("downtown, 12,") == ["downtown", "12"]
+
+
+def test_heatmap_cells_are_centred_on_their_grid_points():
+    from jaxpix.files import cell_extent
+
+    x0, x1, y0, y1 = cell_extent((-8.0, 8.0), 21, (-2.0, 2.0), 5)
+    assert (x0, x1) == (-8.4, 8.4) and (y0, y1) == (-2.5, 2.5)
+    # cell i's centre is grid point i
+    width = (x1 - x0) / 21
+    assert x0 + width * 0.5 == -8.0 and abs(x0 + width * 20.5 - 8.0) < 1e-12
+    assert cell_extent((1.0, 1.0), 1, (0.0, 2.0), 2) == (0.5, 1.5, -1.0, 3.0)

@@ -406,11 +406,29 @@ def test_ablation_refuses_bad_rows_and_mismatched_runs():
     runs = {"rows": rows, "spacing": np.zeros((2, 5))}
     cols = ablation.loop_columns(runs, {"rows": rows, "spacing": np.ones((2, 5))})
     assert cols["p95_vs_oracle_10_m"] == pytest.approx(1.0) and cols["collisions"] == 0
+    # a run that left the floats: its p95 is no number, so the worst is inf, not the other
+    # case's, and it is counted apart from the collisions
+    nan = {"rows": [rows[0], {**rows[0], "street": "dusk", "finite": False}, rows[1]],
+           "spacing": np.stack([np.zeros(5), np.full(5, np.nan), np.zeros(5)])}  # fmt: skip
+    oracle2 = {"rows": nan["rows"], "spacing": np.ones((3, 5))}
+    cols = ablation.loop_columns(nan, oracle2)
+    assert cols["p95_vs_oracle_10_m"] == np.inf and cols["non_finite_runs"] == 1
+    assert cols["collisions"] == 0
     swapped = {"rows": rows[::-1], "spacing": np.ones((2, 5))}
     shorter = {"rows": rows, "spacing": np.ones((2, 4))}
     for oracle in (swapped, shorter):
         with pytest.raises(jp.JaxpixError, match="not the same cases"):
             ablation.loop_columns(runs, oracle)
+
+
+def test_trained_sbar_follows_the_checkpoint():
+    from jaxpix.analysis.openloop import is_trained_sbar
+
+    streamed = {"stream": {"sbar_range": [8.0, 32.0]}, "data": {"sbars": [10.0, 20.0, 30.0]}}
+    assert is_trained_sbar(15.0, streamed) and not is_trained_sbar(35.0, streamed)
+    listed = {"data": {"sbars": [10.0, 20.0, 30.0]}}
+    assert is_trained_sbar(20.0, listed) and not is_trained_sbar(15.0, listed)
+    assert is_trained_sbar(30.0, None) and not is_trained_sbar(25.0, {})
 
 
 def test_ablation_fingerprint_follows_the_checkpoint_contents(tmp_path):
@@ -424,6 +442,15 @@ def test_ablation_fingerprint_follows_the_checkpoint_contents(tmp_path):
         save_checkpoint(tmp_path / name, 1, params, {**synth.config.to_meta(), "kind": "params"})
     fx, fy = ablation.fingerprint(tmp_path / "x"), ablation.fingerprint(tmp_path / "y")
     assert fx != fy and a not in (fx, fy)
+    # the learned Fig. 9 cache's record: another model saved into the same directory at the
+    # same step is not the same source, so its runs are not reused
+    before = ablation._fig9_source(("learned",), tmp_path / "x")
+    params = jax.tree_util.tree_map(lambda p: p * 3.0, synth.params)
+    meta = {**synth.config.to_meta(), "kind": "params"}
+    save_checkpoint(tmp_path / "x", 1, params, meta, replace=True)
+    after = ablation._fig9_source(("learned",), tmp_path / "x")
+    assert before["checkpoint"]["step"] == after["checkpoint"]["step"] == 1
+    assert before != after and ablation._fig9_source(("oracle",), None)["checkpoint"] is None
 
 
 def test_ablation_cli_refuses_a_missing_checkpoint_in_one_line_and_writes_nothing(tmp_path):

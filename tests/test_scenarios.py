@@ -228,6 +228,28 @@ def test_kinematic_floor_without_drag_is_the_stopping_distance_difference():
     assert braking.stopping_distance(v0, 0.0, 0.0) == float("inf")  # never stops
 
 
+def test_kinematic_floor_is_the_largest_lead_on_the_way_not_only_at_the_stop():
+    """A faster follower that brakes harder than the leader comes closest mid-manoeuvre: both
+    stopped, it is behind, but at t = dv / da it has gained dv^2 / (2 da)."""
+    dyn = jp.CarFollowing(alpha1=1e-9, alpha2=1e-9, force_max=3000.0)  # a_f = 2 m/s^2
+    assert braking.kinematic_floor(dyn, 15.3, 1.0, v_leader=13.3) == pytest.approx(2.0, rel=1e-5)
+    # with drag (the road plant), against scipy's integration of both cars
+    road = jp.plant(jp.Plant.ROAD, sbar=20.0)
+    a_f, k_f = float(road.force_max / road.m2), float(road.alpha2 / road.m2)
+    k_l, d, v_l, v_f = float(road.alpha1 / road.m1), 1.0, 13.3, 15.3
+
+    def cars(t, y):
+        return [y[1], -(a_f + k_f * y[1]) if y[1] > 0 else 0.0,
+                y[3], -(d + k_l * y[3]) if y[3] > 0 else 0.0]  # fmt: skip
+
+    sol = scipy.integrate.solve_ivp(cars, (0, 30), [0.0, v_f, 0.0, v_l], max_step=1e-3,
+                                    rtol=1e-10, atol=1e-10)  # fmt: skip
+    want = max(0.0, float(np.max(sol.y[0] - sol.y[2])))
+    assert want > 0.5
+    got = braking.kinematic_floor(road, v_f, d, v_leader=v_l)
+    assert got == pytest.approx(want, rel=1e-3)
+
+
 def test_fig9_runs_start_from_rest_ten_metres_apart_at_both_sbar(tmp_path):
     sc = fig9.SCENARIOS["seed"].replace(duration=3.0, fps=5.0, window=(0.0, None), stop=None)
     rows = fig9.run(tmp_path, scenario=sc, cases=(("downtown", "red"),), references=("oracle",),

@@ -319,3 +319,27 @@ def test_a_non_finite_validation_cost_stops_the_run_and_keeps_the_best():
     assert run.best == 0.5 and run.best_val == 2.0 and run.bad == 0 and not seen
     assert _validate(run, {"step": 5}, lambda th: 1.0, lambda g, s: seen.append(g), lambda t: t)
     assert run.best == 1.0 and run.best_val == 1.0 and seen == [1.0]
+
+
+def test_compare_runs_refuses_runs_over_other_test_episodes(tmp_path):
+    import json
+
+    from jaxpix.analysis.tune import compare_runs
+
+    keys = ("cost", "abs_steady_state_error_m", "settling_time_s", "settled_fraction",
+            "overshoot_m", "ultimate_bound_m", "collisions")  # fmt: skip
+
+    def report(d, param, cost, **settings):
+        row = lambda c: dict.fromkeys(keys, 1.0) | {"cost": c}  # noqa: E731
+        table = {"paper K": row(10.0), "best scalar": row(8.0), f"tuned {param}": row(cost)}
+        s = {"param": param, "steps": 20, "seed": 0, "n_test": 16, "plant": "road"} | settings
+        (tmp_path / d).mkdir()
+        (tmp_path / d / "tune.json").write_text(json.dumps({"settings": s, "table": table}))
+        return tmp_path / d
+
+    a, b = report("a", "pd", 4.0), report("b", "pixelmap", 6.0, steps=30)
+    text = compare_runs([a, b])
+    assert "| tuned pd |" in text and "| tuned pixelmap |" in text and "-50 %" in text
+    c = report("c", "pd", 5.0, seed=1)
+    with pytest.raises(jp.JaxpixError, match="tuned with other seed"):
+        compare_runs([a, c])
