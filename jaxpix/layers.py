@@ -171,7 +171,10 @@ def conv2d(x, w, stride: int, pads, fast: bool = True, autodiff: Autodiff = Auto
 def conv(x, w, b, stride: int, padding: int, fast: bool = True,
          autodiff: Autodiff = Autodiff.REVERSE):  # fmt: skip
     """Cross-correlation, NHWC, weights (kh, kw, in, out) (PyTorch Conv2d semantics)."""
-    down = stride == 2 and padding == 1 and w.shape[:2] == (4, 4) and x.shape[1] >= 4
+    # the fast backward form gives a (2 h, 2 w) cotangent for an (h, w) output: even sizes only
+    h, w_ = x.shape[1], x.shape[2]
+    even = h >= 4 and w_ >= 4 and h % 2 == 0 and w_ % 2 == 0
+    down = stride == 2 and padding == 1 and w.shape[:2] == (4, 4) and even
     if fast and down and as_enum(Autodiff, autodiff, "autodiff mode") is Autodiff.REVERSE:
         return _down_conv(x, w) + b
     return conv2d(x, w, stride, [(padding, padding)] * 2, fast, autodiff) + b

@@ -141,3 +141,29 @@ def render_background(camera, street, position=0.0):
 
 # ---------------------------------------------------------------------------------------------
 # The camera model
+
+
+def draw_leader(camera, leader, spacing, background):
+    """The car drawn over ``background`` in its plain form: layer by layer, back to front,
+    each layer's parts mixed by coverage and laid "over" the image so far (the renderer
+    folds the layers into one premultiplied colour and a transmittance instead)."""
+    from jaxpix.renderer import quad_coverage
+    from jaxpix.scene import LEADER_LAYERS, leader_quads
+
+    quads = leader_quads(leader, jnp.maximum(spacing, camera.near))
+    cover = [quad_coverage(camera, quads.geom[p]) for p in range(len(LEADER_LAYERS))]
+    image, keep = background, jnp.ones(background.shape[:2])
+    for layer in sorted(set(LEADER_LAYERS)):
+        parts = [p for p, lay in enumerate(LEADER_LAYERS) if lay == layer]
+        total = sum(cover[p] for p in parts)
+        colour = (
+            sum(cover[p][..., None] * quads.colour[p] for p in parts)
+            / jnp.maximum(total, 1e-6)[..., None]
+        )
+        a = jnp.minimum(total, 1.0)
+        opacity = jnp.max(jnp.asarray([quads.opacity[p] for p in parts]))
+        solid = jnp.max(jnp.asarray([quads.solid[p] for p in parts]))
+        alpha = (a * opacity)[..., None]
+        image = image * (1.0 - alpha) + alpha * colour
+        keep = keep * (1.0 - a * solid)
+    return jnp.clip(image, 0.0, 1.0), 1.0 - keep

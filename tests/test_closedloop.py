@@ -136,9 +136,12 @@ def test_collision_ends_the_run(mode):
     assert abs(s[after][0] - cfg.s_min) < 0.05 and np.all(s[after] == s[after][0])
 
 
-def test_collision_time_against_scipy():
+@pytest.mark.parametrize("mode", ["sampled", "continuous"])
+def test_collision_time_against_scipy(mode):
     """The crossing is located within the ODE step: with 8 steps per frame the collision time
-    is within 2 ms of scipy's event on the same vector field, closer than with 1."""
+    is within 2 ms of scipy's event on the same vector field, closer than with 1, in both
+    modes; the force is zero from the collision on. (No control: the camera's frames are
+    dead code, so the check costs the ODE alone.)"""
     dyn, x0 = CarFollowing(sbar=10.0), jp.InitialState(6.0, 0.0, 15.0)
 
     def rhs(t, x):
@@ -154,9 +157,17 @@ def test_collision_time_against_scipy():
     t_ref = float(ref.t_events[0][0])
     errs = []
     for n in (1, 8):
-        traj = sim(SCENE, dyn, PixelController(0.0), x0, config=SimConfig(3.0, 10.0, substeps=n))
+        cfg = SimConfig(3.0, 10.0, substeps=n, mode=mode)
+        traj = sim(SCENE, dyn, LinearFeedback((0.0, 0.0, 0.0)), x0, config=cfg)
         errs.append(abs(float(traj.t_collision) - t_ref))
     assert errs[1] < 2e-3 and errs[1] <= errs[0] + 1e-6, errs
+    # with a force acting before the collision, none after it
+    traj = sim(
+        SCENE, dyn, LinearFeedback((0.0, 50.0, 0.0)), x0, config=SimConfig(3.0, 10.0, mode=mode)
+    )
+    after = np.asarray(traj.t) > float(traj.t_collision)
+    u = np.asarray(traj.u)
+    assert bool(traj.collided) and after.any() and np.all(u[~after] != 0) and np.all(u[after] == 0)
 
 
 @pytest.mark.slow

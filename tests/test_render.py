@@ -317,6 +317,46 @@ def test_summed_facade_blocks_equal_the_gathered_ones_to_their_rounding():
     assert np.all(np.abs(np.asarray(got) - np.asarray(want)) <= 8 * scale + 1e-6)
 
 
+def _car_both_ways(gradients: bool):
+    import reference_renderer as plain
+
+    cam = jp.Camera(width=40, height=32)
+    bg = jax.jit(renderer.render_background)(cam, jp.get_street("harbour"), 12.0)
+    leader = jp.get_leader("blue")
+    spacings = jnp.asarray([4.0, 9.0, 25.0])
+
+    def both(draw):
+        if not gradients:
+            return jax.vmap(lambda s: draw(cam, leader, s, bg))(spacings)
+
+        def loss(s, colour):
+            image, sil = draw(cam, leader.replace(colour=colour), s, bg)
+            return jnp.sum(image * jnp.linspace(0.0, 1.0, 3)) + jnp.sum(sil)
+
+        return jax.vmap(jax.grad(loss, (0, 1)), (0, None))(spacings, leader.colour)
+
+    return bg, *jax.jit(lambda: (both(renderer.draw_leader), both(plain.draw_leader)))()
+
+
+def test_the_car_equals_its_plain_layer_by_layer_reference():
+    """``draw_leader``'s unrolled, premultiplied "over" (issue 15) against the plain one in
+    tests/reference_renderer.py: the same image (body, windows, lights, shadow) and
+    silhouette."""
+    bg, got, want = _car_both_ways(gradients=False)
+    np.testing.assert_allclose(got[0], want[0], atol=1e-6)
+    np.testing.assert_allclose(got[1], want[1], atol=1e-6)
+    assert float(jnp.abs(got[0] - bg).max(axis=(1, 2, 3)).min()) > 0.1  # the car is in view
+
+
+@pytest.mark.slow
+def test_the_car_has_the_gradients_of_its_plain_reference():
+    """... and the same gradients in the spacing and the leader's colour."""
+    _, g_fast, g_plain = _car_both_ways(gradients=True)
+    for a, b in zip(g_fast, g_plain, strict=True):
+        np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-4)
+    assert np.all(np.abs(np.asarray(g_fast[0])) > 0)
+
+
 def test_channel_first_background_equals_its_plain_channel_last_reference():
     """For speed (issue 15) the background's colour arithmetic runs on (3, H, W) planes,
     quantities that depend on the row or the column alone keep that shape (the ground's

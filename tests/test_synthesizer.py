@@ -140,8 +140,9 @@ def test_kernel_gradient_per_tap_equals_xla_vjp():
 
 def test_strided_conv_gradient_through_the_fast_transpose():
     rng = np.random.default_rng(3)
-    for h in (4, 16, 32):  # the sub-pixel and the phase-stacked backward forms
-        x = jnp.asarray(rng.normal(size=(2, h, h, 3)), jnp.float32)
+    # the sub-pixel and the phase-stacked backward forms; odd and oblong sizes (XLA's form)
+    for h, wd in ((4, 4), (16, 16), (32, 32), (5, 5), (7, 7), (6, 10)):
+        x = jnp.asarray(rng.normal(size=(2, h, wd, 3)), jnp.float32)
         w = jnp.asarray(rng.normal(size=(4, 4, 3, 5)), jnp.float32)
         _same_value_and_gradient(
             lambda a, k, fast, ad="reverse": layers.conv(a, k, jnp.zeros(5), 2, 1, fast, ad),

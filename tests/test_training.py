@@ -85,12 +85,13 @@ def test_training_resumes_from_its_checkpoint(tmp_path):
     )
     kw = dict(config="tiny", batch=4, eval_every=2, checkpoint_every=2, data=data, progress=False)
     run = tmp_path / "run"
-    first = train(run, steps=4, **kw)
-    assert first == {**first, "step": 4, "resumed_from": 0}
-    # "killed" after step 4: a new run on the same directory continues from there, through
-    # the same batches, to the same parameters as a run that was never interrupted
+    first = train(run, steps=3, **kw)
+    assert first == {**first, "step": 3, "resumed_from": 0}
+    # "killed" after step 3, inside a 4-step epoch: a new run on the same directory continues
+    # from there, skipping the epoch's batches already seen, to the same parameters as a run
+    # that was never interrupted
     again = train(run, steps=6, **kw)
-    assert again["resumed_from"] == 4 and again["step"] == 6
+    assert again["resumed_from"] == 3 and again["step"] == 6
     whole = train(tmp_path / "whole", steps=6, **kw)
     assert whole["resumed_from"] == 0
     resumed, uninterrupted = jp.load_synthesizer(run), jp.load_synthesizer(tmp_path / "whole")
@@ -107,7 +108,7 @@ def test_training_resumes_from_its_checkpoint(tmp_path):
         with pytest.raises(jp.JaxpixError, match="holds a run with settings"):
             train(run, steps=8, **{**kw, **change})
     steps = [json.loads(line)["step"] for line in (run / "log.jsonl").read_text().splitlines()]
-    assert steps == [2, 4, 6]
+    assert steps == [2, 3, 4, 6]
     # a checkpoint from before the settings were recorded resumes, and says so
     from jaxpix.checkpoints import save_checkpoint
     from jaxpix.train.loop import CONFIGS

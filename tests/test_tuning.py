@@ -102,6 +102,19 @@ def test_smooth_gain_map_is_smooth_and_constant_at_start():
     g = g.replace(w=g.w.at[1, 2].set(0.3))
     k = np.asarray(g.gain_map(CAM))
     assert k.shape == (16, 16, 3) and np.abs(np.diff(k, axis=0)).max() < 0.1 * 500.0
+    # the formula, by a plain loop, on an oblong camera (rows and columns cannot swap)
+    rng = np.random.default_rng(0)
+    w, col = rng.normal(size=(4, 4)) * 0.2, rng.uniform(0.5, 2.0, 3)
+    g = SmoothGain(jnp.float32(500.0), jnp.asarray(w, jnp.float32), jnp.asarray(col, jnp.float32))
+    cam = jp.Camera(width=12, height=8)
+    want = np.zeros((8, 12, 3))
+    for i in range(8):
+        for j in range(12):
+            shape = 1.0 + sum(w[p, q] * np.cos(p * np.pi * (i + 0.5) / 8)
+                              * np.cos(q * np.pi * (j + 0.5) / 12)
+                              for p in range(4) for q in range(4))  # fmt: skip
+            want[i, j] = 500.0 * shape * col
+    np.testing.assert_allclose(np.asarray(g.gain_map(cam)), want, rtol=1e-5)
 
 
 def test_gain_save_load_and_errors(tmp_path):
