@@ -239,17 +239,21 @@ def test_sweep_summaries():
         progress=False,
     )
     assert out.ultimate_bound_m.shape == (6,)
-    one = summarize(
-        sim(
-            SCENE,
-            dyn,
-            PixelController(PAPER_GAIN, "generalized"),
-            jax.tree_util.tree_map(lambda a: a[4], x0s),
-            config=cfg,
-        ),
-        12.0,
-    )
-    np.testing.assert_allclose(out.ultimate_bound_m[4], one.ultimate_bound_m, atol=1e-4)
+    # every run, in its place (chunks of 4: one full, one padded), equals its own simulation
+    for i in range(6):
+        one = summarize(
+            sim(
+                SCENE,
+                dyn,
+                PixelController(PAPER_GAIN, "generalized"),
+                jax.tree_util.tree_map(lambda a, i=i: a[i], x0s),
+                config=cfg,
+            ),
+            12.0,
+        )
+        for f in ("ultimate_bound_m", "steady_state_error_m", "collided"):
+            np.testing.assert_allclose(getattr(out, f)[i], getattr(one, f), atol=1e-4, err_msg=f)
+    assert len(set(np.round(np.asarray(out.steady_state_error_m), 4))) > 1  # runs differ
 
 
 @pytest.mark.parametrize(
