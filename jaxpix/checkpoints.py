@@ -88,7 +88,7 @@ def save_checkpoint(
         # a save of this step that a kill cut short (resume_step skipped it): orbax refuses
         # to save over an existing step, and nothing in it was ever trusted
         shutil.rmtree(stale)
-    aside = []
+    aside, later = [], []
     if replace and root.is_dir():
         for old in root.glob(f".*{_ASIDE}"):  # left by a replacing save that was killed
             shutil.rmtree(old, ignore_errors=True)
@@ -119,6 +119,9 @@ def save_checkpoint(
             )
             mngr.wait_until_finished()
     except Exception as e:  # orbax raises many types (a full disk, a permission)
+        for old, s in zip(aside, later, strict=True):  # the artifact it was to replace returns
+            if not _step_dir(directory, s).exists():
+                old.rename(_step_dir(directory, s))
         msg = str(e).splitlines()[0] if str(e) else type(e).__name__
         raise JaxpixError(
             f"could not save step {step} to {str(directory)!r} ({msg[:160]}); check the "

@@ -231,6 +231,19 @@ def test_an_artifact_save_replaces_the_same_and_later_steps_and_nothing_else(tmp
     assert latest_step(tmp_path / "g") == 9 and (tmp_path / "g" / "8").is_dir()  # older kept
     with pytest.raises(jp.JaxpixError, match="step 9 is already saved"):
         save_checkpoint(tmp_path / "g", 9, one(5), meta)
+    # a save that fails (a full disk) leaves the artifact it was to replace in place
+    import orbax.checkpoint as ocp
+
+    def full(*a, **k):
+        raise OSError("No space left on device")
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(ocp.CheckpointManager, "save", full)
+        with pytest.raises(jp.JaxpixError, match="could not save step 9.*No space left"):
+            save_checkpoint(tmp_path / "g", 9, one(6), meta, max_to_keep=2, replace=True)
+    state, step, _ = restore_raw(tmp_path / "g")
+    assert step == 9 and sorted(p.name for p in (tmp_path / "g").iterdir()) == ["8", "9"]
+    np.testing.assert_array_equal(state["g"], one(4)["g"])
     save_checkpoint(tmp_path / "run", 9, _state(), META)
     with pytest.raises(jp.JaxpixError, match="another kind of checkpoint at step 9"):
         save_checkpoint(tmp_path / "run", 9, one(5), meta, replace=True)
