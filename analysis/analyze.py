@@ -74,8 +74,8 @@ def analyze(out_dir, settings: AnalyzeSettings | None = None, *, progress: bool 
     synth, info, warn, camera, leader, streets, dyn, gain = _setup(cfg)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    # from 2 m (closer than the synthesizer's training data, which starts at 5.5 m) so that
-    # Theorem 2's domain reaches past the swept region on the near side
+    # from 2 m (closer than the synthesizer's training data, which starts at 5.5 m): the
+    # assumptions are judged over 2-40 m; Theorem 2 uses the swept region within it
     s_grid = np.arange(2.0, 40.0 + 1e-9, cfg.s_step)
     curves = error_curves(camera, {n: jp.get_street(n) for n in streets}, leader, cfg.sbar,
                           s_grid, synth=synth, gain=gain, dynamics=dyn)  # fmt: skip
