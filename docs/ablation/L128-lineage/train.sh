@@ -22,12 +22,14 @@ timed() {
 }
 # a stage is done once its export is sealed (save_checkpoint writes the checksums last)
 done_() { compgen -G "$d/$1-export/*/jaxpix-checksums.json" > /dev/null; }
-done_ a || {
+# a later stage's export stands for the earlier ones (a fresh checkout gets only the newest
+# export from resume/)
+done_ a || done_ b2 || done_ b3 || {
   timed a nice -n 10 $jx train --config default-128 -o $d/a --steps 8000 --random-positions 11 \
     --schedule cosine --eval-every 250 --checkpoint-every 250 >> $d/a.log 2>&1
   $jx export $d/a -o $d/a-export
 }
-done_ b2 || timed b2 nice -n 10 $py -m jaxpix.train.finetune -o $d/b2 --init $d/a-export \
+done_ b2 || done_ b3 || timed b2 nice -n 10 $py -m jaxpix.train.finetune -o $d/b2 --init $d/a-export \
   --steps 4000 --control 0.1 --background 1.0 --penalty huber --clip 1.5 --near-fraction 0.5 \
   --export $d/b2-export >> $d/b2.log 2>&1
 done_ b3 || timed b3 nice -n 10 $py -m jaxpix.train.finetune -o $d/b3 --init $d/b2-export \
