@@ -225,10 +225,15 @@ def _comparison(theory: dict, empirical: dict) -> str:
     if theo_b is not None:
         return f"empirical {emp_b:.2f} {'<=' if emp_b <= theo_b else '>'} theoretical {theo_b:.2f}"
     fl = theory["x2_floor_m"]
+    lo, hi = theory.get("x2_domain_m", (0.0, 0.0))
+    corner = float(np.hypot(max(-lo, hi), theory.get("x3_max_mps", 15.0)))
+    edge = (
+        " (the evaluated box's corner: at least that)" if theory["radius"] >= corner - 1e-6 else ""
+    )
     return (
         f"the theorem's bound is not established inside its domain, the swept x2 range "
         f"(radius {theory['domain_radius']:.1f}): dV/dt may be positive out to r = "
-        f"{theory['radius']:.1f}, because the synthesis error ε2 = {theory['eps2_N']:.0f} N "
+        f"{theory['radius']:.1f}{edge}, because the synthesis error ε2 = {theory['eps2_N']:.0f} N "
         f"is large: the bound needs |x3| >= ε2/α2 = {theory['x3_floor_mps']:.1f} m/s for "
         f"every choice of weights, and |u*(x2)| >= ε2 only beyond x2 = "
         f"{'never' if fl[0] is None else f'-{fl[0]:.1f}'} / "

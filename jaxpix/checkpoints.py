@@ -91,15 +91,22 @@ def save_checkpoint(
     aside, later = [], []
     if replace and root.is_dir():
         for old in root.glob(f".*{_ASIDE}"):  # left by a replacing save that was killed
-            shutil.rmtree(old, ignore_errors=True)
-        later = [s for s in _steps(root) if s >= int(step)]
-        for s in later:  # all checked before any is moved
+            s = int(old.name[1 : -len(_ASIDE)])
+            if not is_sealed(directory, s):  # its replacement never landed: it comes back
+                shutil.rmtree(_step_dir(directory, s), ignore_errors=True)
+                old.rename(_step_dir(directory, s))
+            else:
+                shutil.rmtree(old, ignore_errors=True)
+        steps = _steps(root)
+        # every step, not only the later ones: orbax's max_to_keep would delete the others
+        for s in steps:  # all checked before any is moved
             kind = _saved_kind(directory, s)
             if kind is not _UNREADABLE and kind != config.get("kind"):
                 raise JaxpixError(
                     f"{str(directory)!r} holds another kind of checkpoint at step {s} "
                     f"({kind or 'a training run'}); save into another directory"
                 )
+        later = [s for s in steps if s >= int(step)]
         for s in later:
             aside.append(root / f".{s}{_ASIDE}")
             _step_dir(directory, s).rename(aside[-1])  # one rename: atomic
@@ -118,16 +125,19 @@ def save_checkpoint(
                 force=True,
             )
             mngr.wait_until_finished()
-    except Exception as e:  # orbax raises many types (a full disk, a permission)
+        seal_checkpoint(directory, step)
+    except BaseException as e:  # a full disk, a permission, SIGTERM, Ctrl-C
         for old, s in zip(aside, later, strict=True):  # the artifact it was to replace returns
-            if not _step_dir(directory, s).exists():
+            if not is_sealed(directory, s):
+                shutil.rmtree(_step_dir(directory, s), ignore_errors=True)
                 old.rename(_step_dir(directory, s))
+        if not isinstance(e, Exception):
+            raise
         msg = str(e).splitlines()[0] if str(e) else type(e).__name__
         raise JaxpixError(
             f"could not save step {step} to {str(directory)!r} ({msg[:160]}); check the "
             "directory is writable and has space"
         ) from None
-    seal_checkpoint(directory, step)
     for old in aside:
         shutil.rmtree(old, ignore_errors=True)
 
@@ -216,7 +226,8 @@ def latest_step(directory) -> int | None:
 def resume_step(directory) -> int | None:
     """The step a run resumes from: the newest *sealed* step. A newer step without checksums
     is a save that a kill cut short; it is skipped with a warning (the run saves it again).
-    With no sealed step at all, None (start afresh), with a warning."""
+    With one step, unsealed (the run's first save cut short), None (start afresh), with a
+    warning; with several and none sealed, the newest (restoring it refuses, with the fix)."""
     if not Path(directory).is_dir():
         return None
     with _manager(directory, create=False) as mngr:
@@ -224,9 +235,11 @@ def resume_step(directory) -> int | None:
     sealed = [s for s in steps if is_sealed(directory, s)]
     if not steps:
         return None
+    if not sealed and len(steps) > 1:
+        return steps[0]  # several steps, none sealed (a copy, an old run): restoring says why
     if not sealed:
-        # a kill during the first save's sealing: nothing here was ever trusted, and the
-        # run's first save replaces it
+        # one step, unsealed: a kill during the first save's sealing; nothing here was ever
+        # trusted, and the run's first save replaces it
         warnings.warn(
             f"no step in {str(directory)!r} was sealed (step {steps[0]}'s save was cut "
             "short); starting from step 0 (to keep a step you trust, adopt it first with "

@@ -244,9 +244,24 @@ def test_an_artifact_save_replaces_the_same_and_later_steps_and_nothing_else(tmp
     state, step, _ = restore_raw(tmp_path / "g")
     assert step == 9 and sorted(p.name for p in (tmp_path / "g").iterdir()) == ["8", "9"]
     np.testing.assert_array_equal(state["g"], one(4)["g"])
+    # killed (Ctrl-C, SIGTERM) after orbax wrote the new step, before it was sealed: the old
+    # one is back, and the unsealed new one gone
+    import jaxpix.checkpoints as ck
+
+    def killed(*a, **k):
+        raise KeyboardInterrupt
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(ck, "seal_checkpoint", killed)
+        with pytest.raises(KeyboardInterrupt):
+            save_checkpoint(tmp_path / "g", 9, one(7), meta, max_to_keep=2, replace=True)
+    state, step, _ = restore_raw(tmp_path / "g")
+    assert step == 9 and sorted(p.name for p in (tmp_path / "g").iterdir()) == ["8", "9"]
+    np.testing.assert_array_equal(state["g"], one(4)["g"])
     save_checkpoint(tmp_path / "run", 9, _state(), META)
-    with pytest.raises(jp.JaxpixError, match="another kind of checkpoint at step 9"):
-        save_checkpoint(tmp_path / "run", 9, one(5), meta, replace=True)
+    for at in (9, 12):  # at its step or past it: never over another kind (a training run)
+        with pytest.raises(jp.JaxpixError, match="another kind of checkpoint at step 9"):
+            save_checkpoint(tmp_path / "run", at, one(5), meta, max_to_keep=1, replace=True)
     assert jp.verify_checkpoint(tmp_path / "run") == 9  # untouched
 
 
@@ -259,6 +274,14 @@ def test_a_first_save_cut_short_restarts_the_run_with_a_warning(tmp_path):
         assert resume_step(tmp_path / "ck") is None
     save_checkpoint(tmp_path / "ck", 4, _state(), META)  # the restarted run's first save
     assert jp.verify_checkpoint(tmp_path / "ck") == 4
+    # several steps and none sealed is no cut-short first save (a copy without checksums):
+    # not restarted over, but refused on restore with the fix
+    save_checkpoint(tmp_path / "ck", 6, _state(), META)
+    for n in (4, 6):
+        (tmp_path / "ck" / str(n) / "jaxpix-checksums.json").unlink()
+    assert resume_step(tmp_path / "ck") == 6
+    with pytest.raises(jp.JaxpixError, match="no checksums.*seal_checkpoint"):
+        restore_checkpoint(tmp_path / "ck", _state(), META, step=6)
 
 
 def test_a_training_stage_that_diverges_stops_and_keeps_its_last_good_checkpoint(tmp_path):

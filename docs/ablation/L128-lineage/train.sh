@@ -22,8 +22,8 @@ timed() {
 }
 # a stage is done once its export is sealed (save_checkpoint writes the checksums last)
 done_() { compgen -G "$d/$1-export/*/jaxpix-checksums.json" > /dev/null; }
-# a later stage's export stands for the earlier ones (a fresh checkout gets only the newest
-# export from resume/)
+# a later stage's export stands for the earlier ones (a checkout given only the newest
+# export, in runs/l128, continues from it)
 done_ a || done_ b2 || done_ b3 || {
   timed a nice -n 10 $jx train --config default-128 -o $d/a --steps 8000 --random-positions 11 \
     --schedule cosine --eval-every 250 --checkpoint-every 250 >> $d/a.log 2>&1
