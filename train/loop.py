@@ -95,9 +95,9 @@ def train(
     # be another run. (``steps`` only matters to the cosine schedule: a constant-rate run may
     # be extended.)
     data_meta = json_ready(dataclasses.asdict(data))
-    training = {"lr": lr, "batch": batch, "seed": seed, "data": data_meta}
+    training = {"lr": float(lr), "batch": int(batch), "seed": int(seed), "data": data_meta}
     if schedule is Schedule.COSINE:
-        training["steps"] = steps
+        training["steps"] = int(steps)
     meta = {"config": config, **cfg.to_meta(), "schedule": schedule, "training": training}
     if data.size != cfg.size:
         raise JaxpixError(f"data size {data.size} does not match the network's {cfg.size}")
