@@ -97,7 +97,8 @@ def save_checkpoint(
                 old.rename(_step_dir(directory, s))
             else:
                 shutil.rmtree(old, ignore_errors=True)
-        steps = _steps(root)
+        with _manager(directory, create=False) as mngr:
+            steps = sorted(mngr.all_steps())
         # every step, not only the later ones: orbax's max_to_keep would delete the others
         for s in steps:  # all checked before any is moved
             kind = _saved_kind(directory, s)
@@ -155,11 +156,6 @@ def _saved_kind(directory, step: int):
         return saved["config"].get("kind")
     except Exception:
         return _UNREADABLE
-
-
-def _steps(root: Path) -> list[int]:
-    """The step directories' numbers in ``root`` (orbax names them by the step)."""
-    return sorted(int(p.name) for p in root.iterdir() if p.is_dir() and p.name.isdigit())
 
 
 def seal_checkpoint(directory, step: int | None = None) -> Path:
