@@ -127,6 +127,11 @@ def observe(scene: Scene, dynamics: CarFollowing, reference, x, position, dt) ->
     return Observation(y, ybar, y0, x, jnp.asarray(dynamics.force_max, x.dtype), dt)
 
 
+# A nested jit: the loop observes in up to three places (the controller's first memory, every
+# frame, the last force), and autodiff and vmap trace each again. Jitted, the observation is
+# traced once per shape and reused: a 16 px oracle loop's gradient traces in 2.8 s, not 8.5 s.
+# XLA inlines the call; a 64-run learned sweep's run time did not move (docs/speed.md).
+@functools.partial(jax.jit, static_argnames=("config",))
 def _observe(scene, dynamics, reference, x, p0, config):
     p = x[3] if config.background is CameraMotion.MOVING else p0
     return observe(scene, dynamics, reference, x, p, config.dt)

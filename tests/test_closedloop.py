@@ -170,15 +170,15 @@ def test_collision_time_against_scipy(mode):
     assert bool(traj.collided) and after.any() and np.all(u[~after] != 0) and np.all(u[after] == 0)
 
 
-@pytest.mark.slow
 def test_collision_time_is_differentiable():
     """Starting farther back, the car hits later: d t_collision / d s0 against central
-    differences."""
+    differences. (No control: the frames are dead code, so this compiles the ODE alone.)"""
     dyn, cfg = CarFollowing(sbar=10.0), SimConfig(3.0, 10.0)
 
     def t_of(s0):
         init = jp.InitialState(s0, 0.0, 15.0)
-        return simulate(SCENE, dyn, PixelController(0.0), init, config=cfg).t_collision
+        ctrl = LinearFeedback((0.0, 0.0, 0.0))
+        return simulate(SCENE, dyn, ctrl, init, config=cfg).t_collision
 
     g = float(jax.jit(jax.grad(t_of))(6.0))
     fd = (float(t_of(6.05)) - float(t_of(5.95))) / 0.1

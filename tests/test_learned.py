@@ -197,9 +197,13 @@ def test_learned_loop_vmaps_and_differentiates():
     one = jax.jit(final_spacing)
     batch = jax.jit(jax.vmap(final_spacing, in_axes=(None, 0)))(ctrl.gain, jp.stack(x0s))
     np.testing.assert_allclose(batch, [one(ctrl.gain, x) for x in x0s], rtol=1e-5)
-    # a small gain keeps the force inside its limits (a clipped force has zero gradient)
-    g = jax.jit(jax.grad(final_spacing))(jnp.float32(5.0), x0s[1])
-    assert np.isfinite(float(g)) and float(g) != 0.0
+    # the gain's derivative against central differences (forward mode through this loop:
+    # tests/test_tuning.py, in the slow set). A small gain keeps the force inside its limits
+    # (a clipped force has zero gradient).
+    k, x0 = jnp.float32(5.0), x0s[1]
+    g = float(jax.jit(jax.grad(final_spacing))(k, x0))
+    fd = (float(one(k + 1.0, x0)) - float(one(k - 1.0, x0))) / 2.0
+    assert abs(fd) > 1e-5 and g == pytest.approx(fd, rel=0.03), (g, fd)
     # the learned reference's checks run at the API boundary
     with pytest.raises(jp.JaxpixError, match="background source"):
         jp.simulate(

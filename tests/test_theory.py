@@ -91,6 +91,42 @@ def test_theorem2_radius_and_bound():
         theorem2(x2, np.ones(5), 1.0, m2=m2, alpha2=alpha2)
 
 
+def _theorem2_closed_form(k, eps2, m2, alpha2, kappa):
+    """Radius and ultimate bound for a linear u* = k x2, without a grid. Φ > 0 is the inside
+    of an axis-aligned ellipse in (|x2|, |x3|), A (|x3| - c3)^2 + C (|x2| - c2)^2 < ρ, whose
+    farthest point from the origin is found on a fine parametrization of its boundary; V is
+    then the quadratic form z' P z, so max V over the ball of radius r is λmax r^2 and the
+    level set's farthest point is r sqrt(λmax / λmin)."""
+    a, w3 = alpha2 / m2, kappa * (m2 / alpha2) ** 2
+    A, B = 2 * a * w3 - 2 / a, 2 * w3 * eps2 / m2
+    C, D = 2 * k / alpha2, 2 * eps2 / alpha2
+    rho = B**2 / (4 * A) + D**2 / (4 * C)
+    t = np.linspace(0.0, 2 * np.pi, 100_001)
+    r = np.max(np.hypot(D / (2 * C) + np.sqrt(rho / C) * np.cos(t),
+                        B / (2 * A) + np.sqrt(rho / A) * np.sin(t)))  # fmt: skip
+    w2, w4 = -2 / a, 2 * w3 / m2
+    lam = np.linalg.eigvalsh(np.array([[1 + w4 * k / 2, w2 / 2], [w2 / 2, w3]]))
+    return r, r * np.sqrt(lam[1] / lam[0])
+
+
+def test_theorem2_radius_and_bound_against_a_closed_form():
+    """The grid's radius and bound against the closed form of a linear u*, for one weight
+    and for the scan over weights (the smallest bound), within the grid's resolution."""
+    m2, alpha2, k, eps2 = 1500.0, 60.0, 500.0, 200.0
+    x2 = np.linspace(-30, 30, 601)  # every 0.1 m; x3 every 0.05 m/s
+    one = theorem2(x2, k * x2, eps2, m2=m2, alpha2=alpha2, kappas=[3.0], n3=601)
+    r, bound = _theorem2_closed_form(k, eps2, m2, alpha2, 3.0)
+    assert one["established"] and one["radius"] == pytest.approx(r, abs=0.1)
+    assert one["ultimate_bound"] == pytest.approx(bound, abs=0.15)
+    kappas = np.geomspace(1.05, 400.0, 12)
+    scan = theorem2(x2, k * x2, eps2, m2=m2, alpha2=alpha2, kappas=kappas, n3=601)
+    forms = [_theorem2_closed_form(k, eps2, m2, alpha2, c) for c in kappas]
+    i = int(np.argmin([b for _, b in forms]))
+    assert scan["kappa"] == pytest.approx(kappas[i])
+    assert scan["radius"] == pytest.approx(forms[i][0], abs=0.1)
+    assert scan["ultimate_bound"] == pytest.approx(forms[i][1], abs=0.15)
+
+
 def test_theorem2_floor_is_where_u_star_stays_above_eps2():
     """|u*| >= ε2 from the floor outward, not from the first crossing: u* = 500 x2 with a dip
     below ε2 = 1000 N at 4-6 m on the positive side; beyond 2 m on the negative side."""

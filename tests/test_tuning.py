@@ -130,6 +130,88 @@ def test_gain_save_load_and_errors(tmp_path):
         initial_gain("banana", CAM)
 
 
+def _numpy_cost(xs, us, sbar, cost, force_max):
+    """The cost's definition on one run's frames (T + 1, 4) and forces (T + 1,)."""
+    s = sbar - xs[:, 1]
+    return np.array([
+        np.mean(xs[:, 1] ** 2),
+        cost.lam * np.mean(xs[:, 2] ** 2),
+        cost.rho * np.mean((us / force_max) ** 2),
+        cost.collision_weight * np.mean(np.maximum(cost.s_safe - s, 0.0) ** 2),
+    ])  # fmt: skip
+
+
+def test_closed_loop_cost_against_scipy_and_per_episode_runs():
+    """The tuning cost against two references, over three episodes, one of which collides
+    (closing at 12 m/s from 6 m). With K = 0 the force is zero, so each run is the plant's
+    ODE alone: scipy integrates it, stops at the collision and holds the state there, and the
+    cost's four terms are computed in NumPy. With the paper's K, each episode is simulated
+    on its own (no vmap) and costed in NumPy, the effort term included. Two weightings, so a
+    term with the wrong weight cannot hide in the sum."""
+    import scipy.integrate
+
+    dyn, ref, v = DYN, jp.OracleReference(), float(DYN.vbar)
+    eps = jp.Episodes(
+        street=jp.stack([jp.get_street(n) for n in ("downtown", "dusk", "downtown")]),
+        leader=jp.stack([jp.get_leader(n) for n in ("red", "blue", "red")]),
+        sbar=jnp.array([10.0, 12.0, 10.0]),
+        init=jp.InitialState(
+            jnp.array([12.0, 10.5, 6.0]), v, jnp.array([v - 1.0, v + 0.5, v + 12.0]),
+            jnp.array([0.0, 40.0, 100.0]),
+        ).broadcast(),
+        vbar=jnp.float32(v),
+    )  # fmt: skip
+    costs = (CostConfig(), CostConfig(lam=2.0, rho=3.0, collision_weight=10.0, s_safe=4.0))
+    s_min, ts = SIM.s_min, np.arange(SIM.n_frames + 1) / SIM.fps
+
+    def scipy_run(i):
+        d = dyn.replace(sbar=eps.sbar[i])
+        init = jax.tree_util.tree_map(lambda a: a[i], eps.init)
+
+        def rhs(t, x):
+            with jax.enable_x64(True):
+                return np.asarray(d.vector_field(t, jnp.asarray(x, jnp.float64), 0.0))
+
+        def hit(t, x):
+            return float(d.sbar) - x[1] - s_min
+
+        hit.terminal = True
+        x0 = np.asarray(d.error_state(init), np.float64)
+        sol = scipy.integrate.solve_ivp(rhs, (0.0, ts[-1]), x0, events=hit, dense_output=True,
+                                        rtol=1e-10, atol=1e-10)  # fmt: skip
+        t_c = sol.t_events[0][0] if sol.t_events[0].size else np.inf
+        xs = np.stack([sol.sol(min(t, t_c)) for t in ts])
+        return xs, t_c
+
+    runs = [scipy_run(i) for i in range(3)]
+    assert [np.isfinite(t_c) for _, t_c in runs] == [False, False, True]
+    for cost in costs:
+        want = np.mean([_numpy_cost(xs, np.zeros(len(ts)), float(eps.sbar[i]), cost,
+                                    float(dyn.force_max))
+                        for i, (xs, _) in enumerate(runs)], axis=0)  # fmt: skip
+        assert want[3] > 1.0  # the collision term is in play
+        got = float(closed_loop_cost(jp.ScalarGain(jnp.float32(0.0)), CAM, eps, ref, SIM, cost, dyn))
+        assert got == pytest.approx(float(np.sum(want)), rel=2e-3), cost
+
+    gain = jp.ScalarGain(jnp.float32(jp.PAPER_GAIN))
+    trajs = []
+    for i in range(3):
+        street, leader, init = jax.tree_util.tree_map(
+            lambda a, i=i: a[i], (eps.street, eps.leader, eps.init)
+        )
+        scene = jp.Scene(CAM, street, leader)
+        trajs.append(jp.simulate(scene, dyn.replace(sbar=eps.sbar[i]), gain.controller(CAM),
+                                 init, reference=ref, config=SIM))  # fmt: skip
+    assert [bool(t.collided) for t in trajs] == [False, False, True]
+    for cost in costs:
+        want = np.mean([_numpy_cost(np.asarray(t.x), np.asarray(t.u), float(eps.sbar[i]), cost,
+                                    float(dyn.force_max))
+                        for i, t in enumerate(trajs)], axis=0)  # fmt: skip
+        assert want[2] > 1e-3  # the effort term is in play
+        got = float(closed_loop_cost(gain, CAM, eps, ref, SIM, cost, dyn))
+        assert got == pytest.approx(float(np.sum(want)), rel=1e-4), cost
+
+
 # the same shapes and static settings as the CLI test below, so the two share one compilation
 def test_tune_lowers_the_validation_cost_and_keeps_the_best(tmp_path):
     # the mechanics: descent must show on the same batch. Seed 1: starts far enough off s̄
@@ -231,7 +313,7 @@ def test_a_diverging_run_keeps_its_last_good_gain():
     assert float(res.gain.k) == pytest.approx(100.0) and res.steps_run <= 1
 
 
-@pytest.mark.slow
+# after the tuning tests above, whose compiled step (same shapes, settings and gain) it reuses
 def test_diagnose_names_the_terms_with_a_non_finite_gradient():
     from jaxpix.tuning import diagnose
 
