@@ -828,5 +828,35 @@ def _main(argv) -> int:
         return 2
 
 
-if __name__ == "__main__":
+# XLA's CPU options the command runs with (docs/speed.md): the older elemental fusion
+# emitters compile the closed loops' forward programs 1.2-2x faster on this project's CPU,
+# and run them, and the gradients, at the same speed to within the machine's noise.
+XLA_CPU_FLAGS = ("--xla_cpu_use_fusion_emitters=false",)
+
+
+def command_xla_flags(env, jaxlib_version: str) -> str | None:
+    """The ``XLA_FLAGS`` the command runs with, or None to leave the environment alone: the
+    user's flags plus ``XLA_CPU_FLAGS``, unless the user set those options themselves or
+    ``JAXPIX_XLA_DEFAULTS=1``, or jaxlib is a version they were not measured on (XLA aborts
+    the process on a flag it does not know)."""
+    if env.get("JAXPIX_XLA_DEFAULTS") == "1" or not jaxlib_version.startswith("0.10."):
+        return None
+    flags = env.get("XLA_FLAGS", "")
+    extra = [f for f in XLA_CPU_FLAGS if f.split("=")[0] not in flags]
+    return " ".join([flags, *extra]).strip() if extra else None
+
+
+def entry() -> None:
+    """The console script: ``main`` with the command's XLA options, set before JAX starts
+    its backend (``main`` itself, called from Python, changes no setting)."""
+    import os
+    from importlib.metadata import version
+
+    flags = command_xla_flags(os.environ, version("jaxlib"))
+    if flags is not None:
+        os.environ["XLA_FLAGS"] = flags
     sys.exit(main())
+
+
+if __name__ == "__main__":
+    entry()

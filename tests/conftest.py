@@ -7,11 +7,11 @@
   are the same; floating-point contraction into fused multiply-adds is not, so results can
   move in the last bits (tolerances allow it). The programs run slower, which the tests'
   tiny sizes do not feel.
-* XLA's CPU backend emits its fusions with the older elemental emitters
-  (``--xla_cpu_use_fusion_emitters=false``, where jaxlib is a version it was measured on,
-  as an unknown flag aborts the process): for the 16 px oracle loop's gradient 6-8 s of
-  compile time against 11-14 s with the newer MLIR emitters; the learned loop's, dominated
-  by its convolutions, does not move.
+* XLA's CPU backend emits its fusions with the older elemental emitters, as the ``jaxpix``
+  command does (``jaxpix.cli.XLA_CPU_FLAGS``, where jaxlib is a version they were measured
+  on): for the 16 px oracle loop's gradient 6-8 s of compile time against 11-14 s with the
+  newer MLIR emitters (the default suite: 382 s against 614 s with both this and the shared
+  trace of the loop's observation, ``closedloop._observe``).
 * JAX's default, partitionable threefry compiles 3-4x slower on this backend than the
   classic one (20 parameter draws: 8.6 s against 2.4 s), and nearly every test draws random
   numbers inside a compiled function. The tests assert properties that hold for any random
@@ -24,17 +24,22 @@ processes inherit them. ``JAXPIX_TEST_XLA_DEFAULTS=1`` runs at JAX's and XLA's d
 
 import os
 
-if os.environ.get("JAXPIX_TEST_XLA_DEFAULTS") != "1":
+if os.environ.get("JAXPIX_TEST_XLA_DEFAULTS") == "1":
+    os.environ["JAXPIX_XLA_DEFAULTS"] = "1"  # the command's child processes too
+else:
     if "--xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
         level = "--xla_backend_optimization_level=0"
         os.environ["XLA_FLAGS"] = " ".join(filter(None, [os.environ.get("XLA_FLAGS"), level]))
-    if "--xla_cpu_use_fusion_emitters" not in os.environ["XLA_FLAGS"]:
-        from importlib.metadata import version
-
-        if version("jaxlib").startswith("0.10."):
-            os.environ["XLA_FLAGS"] += " --xla_cpu_use_fusion_emitters=false"
     os.environ.setdefault("JAX_THREEFRY_PARTITIONABLE", "0")
+    from importlib.metadata import version
+
     import jax
+
+    from jaxpix.cli import command_xla_flags  # the command's own options (backend not started)
+
+    flags = command_xla_flags(os.environ, version("jaxlib"))
+    if flags is not None:
+        os.environ["XLA_FLAGS"] = flags
 
     # the environment variable only counts where jax was not imported yet (a plugin may have)
     jax.config.update("jax_threefry_partitionable", os.environ["JAX_THREEFRY_PARTITIONABLE"] != "0")

@@ -162,6 +162,24 @@ def test_subprocess_exit_status_and_help():
         assert command in usage.stdout
 
 
+def test_the_command_adds_its_xla_options_only_where_the_user_left_them():
+    from jaxpix.cli import XLA_CPU_FLAGS, command_xla_flags
+
+    (flag,) = XLA_CPU_FLAGS
+    assert command_xla_flags({}, "0.10.2") == flag
+    mine = {"XLA_FLAGS": "--xla_dump_to=/d"}
+    assert command_xla_flags(mine, "0.10.2") == f"--xla_dump_to=/d {flag}"
+    option = flag.split("=")[0]
+    assert command_xla_flags({"XLA_FLAGS": f"{option}=true"}, "0.10.2") is None  # the user's
+    assert command_xla_flags({"JAXPIX_XLA_DEFAULTS": "1"}, "0.10.2") is None
+    assert command_xla_flags({}, "0.11.0") is None  # not measured there: an unknown flag aborts
+    # the console script is the entry that sets them
+    from importlib.metadata import entry_points
+
+    (script,) = [e for e in entry_points(group="console_scripts") if e.name == "jaxpix"]
+    assert script.value == "jaxpix.cli:entry"
+
+
 def test_simulate_writes_csv_plot_summary(tmp_path):
     rc = main(
         [

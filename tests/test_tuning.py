@@ -190,7 +190,8 @@ def test_closed_loop_cost_against_scipy_and_per_episode_runs():
                                     float(dyn.force_max))
                         for i, (xs, _) in enumerate(runs)], axis=0)  # fmt: skip
         assert want[3] > 1.0  # the collision term is in play
-        got = float(closed_loop_cost(jp.ScalarGain(jnp.float32(0.0)), CAM, eps, ref, SIM, cost, dyn))
+        zero = jp.ScalarGain(jnp.float32(0.0))
+        got = float(closed_loop_cost(zero, CAM, eps, ref, SIM, cost, dyn))
         assert got == pytest.approx(float(np.sum(want)), rel=2e-3), cost
 
     gain = jp.ScalarGain(jnp.float32(jp.PAPER_GAIN))
