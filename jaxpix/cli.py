@@ -828,9 +828,9 @@ def _main(argv) -> int:
         return 2
 
 
-# XLA's CPU options the command runs with (docs/speed.md): the older elemental fusion
-# emitters compile the closed loops' forward programs 1.2-2x faster on this project's CPU,
-# and run them, and the gradients, at the same speed to within the machine's noise.
+# XLA's CPU options the command runs with (docs/speed.md, benchmarks/bench_xla_emitters.py):
+# the older elemental fusion emitters compile the closed loops' forward programs faster on
+# this project's CPU, and run them, and the gradients, at the same speed within its noise.
 XLA_CPU_FLAGS = ("--xla_cpu_use_fusion_emitters=false",)
 
 
@@ -842,7 +842,8 @@ def command_xla_flags(env, jaxlib_version: str) -> str | None:
     if env.get("JAXPIX_XLA_DEFAULTS") == "1" or not jaxlib_version.startswith("0.10."):
         return None
     flags = env.get("XLA_FLAGS", "")
-    extra = [f for f in XLA_CPU_FLAGS if f.split("=")[0] not in flags]
+    named = {f.split("=", 1)[0] for f in flags.split()}
+    extra = [f for f in XLA_CPU_FLAGS if f.split("=", 1)[0] not in named]
     return " ".join([flags, *extra]).strip() if extra else None
 
 
@@ -850,9 +851,10 @@ def entry() -> None:
     """The console script: ``main`` with the command's XLA options, set before JAX starts
     its backend (``main`` itself, called from Python, changes no setting)."""
     import os
-    from importlib.metadata import version
 
-    flags = command_xla_flags(os.environ, version("jaxlib"))
+    import jaxlib
+
+    flags = command_xla_flags(os.environ, jaxlib.__version__)
     if flags is not None:
         os.environ["XLA_FLAGS"] = flags
     sys.exit(main())

@@ -10,8 +10,8 @@
 * XLA's CPU backend emits its fusions with the older elemental emitters, as the ``jaxpix``
   command does (``jaxpix.cli.XLA_CPU_FLAGS``, where jaxlib is a version they were measured
   on): for the 16 px oracle loop's gradient 6-8 s of compile time against 11-14 s with the
-  newer MLIR emitters (the default suite: 382 s against 614 s with both this and the shared
-  trace of the loop's observation, ``closedloop._observe``).
+  newer MLIR emitters (the default suite: 382 s against 614 s before this and the loop's
+  observation traced once, ``closedloop._observe``, on this project's 2-core machine).
 * JAX's default, partitionable threefry compiles 3-4x slower on this backend than the
   classic one (20 parameter draws: 8.6 s against 2.4 s), and nearly every test draws random
   numbers inside a compiled function. The tests assert properties that hold for any random
@@ -31,44 +31,14 @@ else:
         level = "--xla_backend_optimization_level=0"
         os.environ["XLA_FLAGS"] = " ".join(filter(None, [os.environ.get("XLA_FLAGS"), level]))
     os.environ.setdefault("JAX_THREEFRY_PARTITIONABLE", "0")
-    from importlib.metadata import version
-
     import jax
-
-    from jaxpix.cli import command_xla_flags  # the command's own options (backend not started)
-
-    flags = command_xla_flags(os.environ, version("jaxlib"))
-    if flags is not None:
-        os.environ["XLA_FLAGS"] = flags
 
     # the environment variable only counts where jax was not imported yet (a plugin may have)
     jax.config.update("jax_threefry_partitionable", os.environ["JAX_THREEFRY_PARTITIONABLE"] != "0")
+    import jaxlib
 
+    from jaxpix.cli import command_xla_flags  # the command's own options (backend not started)
 
-def _shared_compilation_cache():
-    """One compilation cache for this test run, shared by the xdist workers and the child
-    processes of the command-line and multi-process tests (an environment variable they
-    inherit): a program compiled in one process is loaded, not compiled again, in another.
-    It starts empty on every run (a fresh directory, removed at the end), so every program is
-    still compiled once per run; a user's own cache setting is left alone."""
-    if "JAX_COMPILATION_CACHE_DIR" in os.environ:
-        return None
-    import tempfile
-
-    path = tempfile.mkdtemp(prefix="jaxpix-test-xla-cache-")
-    os.environ["JAX_COMPILATION_CACHE_DIR"] = path
-    import jax
-
-    jax.config.update("jax_compilation_cache_dir", path)
-    return path
-
-
-_CACHE_DIR = _shared_compilation_cache()
-
-
-def pytest_unconfigure(config):
-    # the process that made the directory removes it, after its workers have stopped
-    if _CACHE_DIR is not None and not hasattr(config, "workerinput"):
-        import shutil
-
-        shutil.rmtree(_CACHE_DIR, ignore_errors=True)
+    flags = command_xla_flags(os.environ, jaxlib.__version__)
+    if flags is not None:
+        os.environ["XLA_FLAGS"] = flags

@@ -173,11 +173,32 @@ def test_the_command_adds_its_xla_options_only_where_the_user_left_them():
     assert command_xla_flags({"XLA_FLAGS": f"{option}=true"}, "0.10.2") is None  # the user's
     assert command_xla_flags({"JAXPIX_XLA_DEFAULTS": "1"}, "0.10.2") is None
     assert command_xla_flags({}, "0.11.0") is None  # not measured there: an unknown flag aborts
-    # the console script is the entry that sets them
-    from importlib.metadata import entry_points
+    longer = {"XLA_FLAGS": f"{option}_extra=1"}  # another flag sharing the name's prefix
+    assert command_xla_flags(longer, "0.10.2") == f"{option}_extra=1 {flag}"
 
-    (script,) = [e for e in entry_points(group="console_scripts") if e.name == "jaxpix"]
-    assert script.value == "jaxpix.cli:entry"
+
+def test_the_console_script_sets_the_xla_options_then_runs_main(monkeypatch):
+    import tomllib
+    from pathlib import Path
+
+    from jaxpix import cli
+
+    project = tomllib.loads((Path(__file__).parents[1] / "pyproject.toml").read_text())
+    assert project["project"]["scripts"]["jaxpix"] == "jaxpix.cli:entry"
+    seen = {}
+
+    def fake_main():
+        seen["flags"] = os.environ["XLA_FLAGS"]
+        return 0
+
+    monkeypatch.delenv("JAXPIX_XLA_DEFAULTS", raising=False)
+    monkeypatch.setenv("XLA_FLAGS", "--xla_dump_to=/nowhere")
+    monkeypatch.setattr(cli, "main", fake_main)
+    monkeypatch.setattr("jaxlib.__version__", "0.10.2")
+    with pytest.raises(SystemExit) as stop:
+        cli.entry()
+    assert stop.value.code == 0
+    assert seen["flags"] == " ".join(["--xla_dump_to=/nowhere", *cli.XLA_CPU_FLAGS])
 
 
 def test_simulate_writes_csv_plot_summary(tmp_path):

@@ -172,7 +172,8 @@ def test_collision_time_against_scipy(mode):
 
 def test_collision_time_is_differentiable():
     """Starting farther back, the car hits later: d t_collision / d s0 against central
-    differences. (No control: the frames are dead code, so this compiles the ODE alone.)"""
+    differences. (No control: the frames are dead code, so this compiles the ODE alone; the
+    renderer's derivatives through the loop are checked with the gain-map gradient below.)"""
     dyn, cfg = CarFollowing(sbar=10.0), SimConfig(3.0, 10.0)
 
     def t_of(s0):
@@ -316,9 +317,8 @@ print("sharded ok", sharded.ultimate_bound_m.shape)
 
 @pytest.mark.slow
 def test_sweep_sharded_over_four_devices_equals_single_device():
-    env = dict(
-        os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=4", JAX_PLATFORMS="cpu"
-    )
+    flags = " ".join([os.environ.get("XLA_FLAGS", ""), "--xla_force_host_platform_device_count=4"])
+    env = dict(os.environ, XLA_FLAGS=flags.strip(), JAX_PLATFORMS="cpu")
     out = subprocess.run(
         [sys.executable, "-c", _SHARDED], env=env, capture_output=True, text=True, timeout=600
     )

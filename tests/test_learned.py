@@ -202,8 +202,9 @@ def test_learned_loop_vmaps_and_differentiates():
     # (a clipped force has zero gradient).
     k, x0 = jnp.float32(5.0), x0s[1]
     g = float(jax.jit(jax.grad(final_spacing))(k, x0))
-    fd = (float(one(k + 1.0, x0)) - float(one(k - 1.0, x0))) / 2.0
-    assert abs(fd) > 1e-5 and g == pytest.approx(fd, rel=0.03), (g, fd)
+    fd = {h: (float(one(k + h, x0)) - float(one(k - h, x0))) / (2 * h) for h in (0.25, 0.5)}
+    assert abs(g) > 1e-4 and fd[0.25] == pytest.approx(fd[0.5], rel=0.02), fd
+    assert g == pytest.approx(fd[0.25], rel=0.03), (g, fd)
     # the learned reference's checks run at the API boundary
     with pytest.raises(jp.JaxpixError, match="background source"):
         jp.simulate(

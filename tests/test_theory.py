@@ -91,21 +91,25 @@ def test_theorem2_radius_and_bound():
         theorem2(x2, np.ones(5), 1.0, m2=m2, alpha2=alpha2)
 
 
-def _theorem2_closed_form(k, eps2, m2, alpha2, kappa):
-    """Radius and ultimate bound for a linear u* = k x2, without a grid. Φ > 0 is the inside
-    of an axis-aligned ellipse in (|x2|, |x3|), A (|x3| - c3)^2 + C (|x2| - c2)^2 < ρ, whose
-    farthest point from the origin is found on a fine parametrization of its boundary; V is
-    then the quadratic form z' P z, so max V over the ball of radius r is λmax r^2 and the
-    level set's farthest point is r sqrt(λmax / λmin)."""
-    a, w3 = alpha2 / m2, kappa * (m2 / alpha2) ** 2
-    A, B = 2 * a * w3 - 2 / a, 2 * w3 * eps2 / m2
-    C, D = 2 * k / alpha2, 2 * eps2 / alpha2
+def _theorem2_closed_form(k, eps2, m2, alpha2, kappa, w1=1.0):
+    """Radius and ultimate bound for a linear u* = k x2, from the proof's Φ and V as
+    jaxpix/uub.py's docstring states them (w1 kept; the statement of Φ is checked against
+    dV/dt above), with no (x2, x3) grid. Φ > 0 is the inside of an axis-aligned ellipse in
+    (|x2|, |x3|), A (|x3| - c3)^2 + C (|x2| - c2)^2 < ρ, whose farthest point from the origin
+    is taken on 100,001 points of its boundary; V is the quadratic form z' P z, so max V over
+    the ball of radius r is λmax r^2 and the level set's farthest point is at
+    r sqrt(λmax / λmin). Both scale with w1, so the result does not depend on it."""
+    w3 = kappa * (m2 / alpha2) ** 2 * w1
+    w2, w4 = -2 * (m2 / alpha2) * w1, 2 * w3 / m2
+    # Φ = -|x3| ((2 (α2/m2) w3 - 2 (m2/α2) w1) |x3| - 2 (w3/m2) ε2) - 2 (w1/α2) |x2| (k|x2| - ε2)
+    A, B = 2 * (alpha2 / m2) * w3 - 2 * (m2 / alpha2) * w1, 2 * (w3 / m2) * eps2
+    C, D = 2 * (w1 / alpha2) * k, 2 * (w1 / alpha2) * eps2
     rho = B**2 / (4 * A) + D**2 / (4 * C)
     t = np.linspace(0.0, 2 * np.pi, 100_001)
     r = np.max(np.hypot(D / (2 * C) + np.sqrt(rho / C) * np.cos(t),
                         B / (2 * A) + np.sqrt(rho / A) * np.sin(t)))  # fmt: skip
-    w2, w4 = -2 / a, 2 * w3 / m2
-    lam = np.linalg.eigvalsh(np.array([[1 + w4 * k / 2, w2 / 2], [w2 / 2, w3]]))
+    # V = w1 x2^2 + w2 x2 x3 + w3 x3^2 + w4 k x2^2 / 2
+    lam = np.linalg.eigvalsh(np.array([[w1 + w4 * k / 2, w2 / 2], [w2 / 2, w3]]))
     return r, r * np.sqrt(lam[1] / lam[0])
 
 
@@ -116,6 +120,7 @@ def test_theorem2_radius_and_bound_against_a_closed_form():
     x2 = np.linspace(-30, 30, 601)  # every 0.1 m; x3 every 0.05 m/s
     one = theorem2(x2, k * x2, eps2, m2=m2, alpha2=alpha2, kappas=[3.0], n3=601)
     r, bound = _theorem2_closed_form(k, eps2, m2, alpha2, 3.0)
+    assert _theorem2_closed_form(k, eps2, m2, alpha2, 3.0, w1=7.0) == pytest.approx((r, bound))
     assert one["established"] and one["radius"] == pytest.approx(r, abs=0.1)
     assert one["ultimate_bound"] == pytest.approx(bound, abs=0.15)
     kappas = np.geomspace(1.05, 400.0, 12)

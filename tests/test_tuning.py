@@ -9,6 +9,7 @@ import jaxpix as jp
 from jaxpix import cli
 from jaxpix.gains import PDGain, SmoothGain, initial_gain, load_gain, save_gain
 from jaxpix.tuning import (
+    TERMS,
     CostConfig,
     TuneOptions,
     closed_loop_cost,
@@ -142,12 +143,12 @@ def _numpy_cost(xs, us, sbar, cost, force_max):
 
 
 def test_closed_loop_cost_against_scipy_and_per_episode_runs():
-    """The tuning cost against two references, over three episodes, one of which collides
-    (closing at 12 m/s from 6 m). With K = 0 the force is zero, so each run is the plant's
-    ODE alone: scipy integrates it, stops at the collision and holds the state there, and the
-    cost's four terms are computed in NumPy. With the paper's K, each episode is simulated
-    on its own (no vmap) and costed in NumPy, the effort term included. Two weightings, so a
-    term with the wrong weight cannot hide in the sum."""
+    """The tuning cost, term by term, against two references over three episodes, one of
+    which collides (closing at 12 m/s from 6 m). With K = 0 the force is zero, so each run is
+    the plant's ODE alone: scipy integrates the plant's vector field (independent of the
+    loop's integrator and its collision handling), stops at the collision and holds the state
+    there, and the four terms are computed in NumPy. With the paper's K, each episode is
+    simulated on its own (no vmap) and costed in NumPy, the effort term included."""
     import scipy.integrate
 
     dyn, ref, v = DYN, jp.OracleReference(), float(DYN.vbar)
@@ -161,7 +162,7 @@ def test_closed_loop_cost_against_scipy_and_per_episode_runs():
         ).broadcast(),
         vbar=jnp.float32(v),
     )  # fmt: skip
-    costs = (CostConfig(), CostConfig(lam=2.0, rho=3.0, collision_weight=10.0, s_safe=4.0))
+    cost, fmax = CostConfig(), float(dyn.force_max)
     s_min, ts = SIM.s_min, np.arange(SIM.n_frames + 1) / SIM.fps
 
     def scipy_run(i):
@@ -180,37 +181,40 @@ def test_closed_loop_cost_against_scipy_and_per_episode_runs():
         sol = scipy.integrate.solve_ivp(rhs, (0.0, ts[-1]), x0, events=hit, dense_output=True,
                                         rtol=1e-10, atol=1e-10)  # fmt: skip
         t_c = sol.t_events[0][0] if sol.t_events[0].size else np.inf
-        xs = np.stack([sol.sol(min(t, t_c)) for t in ts])
-        return xs, t_c
+        return np.stack([sol.sol(min(t, t_c)) for t in ts]), t_c
 
-    runs = [scipy_run(i) for i in range(3)]
-    assert [np.isfinite(t_c) for _, t_c in runs] == [False, False, True]
-    for cost in costs:
-        want = np.mean([_numpy_cost(xs, np.zeros(len(ts)), float(eps.sbar[i]), cost,
-                                    float(dyn.force_max))
-                        for i, (xs, _) in enumerate(runs)], axis=0)  # fmt: skip
-        assert want[3] > 1.0  # the collision term is in play
-        zero = jp.ScalarGain(jnp.float32(0.0))
-        got = float(closed_loop_cost(zero, CAM, eps, ref, SIM, cost, dyn))
-        assert got == pytest.approx(float(np.sum(want)), rel=2e-3), cost
-
-    gain = jp.ScalarGain(jnp.float32(jp.PAPER_GAIN))
-    trajs = []
-    for i in range(3):
+    def one_run(gain, i):
         street, leader, init = jax.tree_util.tree_map(
-            lambda a, i=i: a[i], (eps.street, eps.leader, eps.init)
+            lambda a: a[i], (eps.street, eps.leader, eps.init)
         )
         scene = jp.Scene(CAM, street, leader)
-        trajs.append(jp.simulate(scene, dyn.replace(sbar=eps.sbar[i]), gain.controller(CAM),
-                                 init, reference=ref, config=SIM))  # fmt: skip
+        return jp.simulate(scene, dyn.replace(sbar=eps.sbar[i]), gain.controller(CAM), init,
+                           reference=ref, config=SIM)  # fmt: skip
+
+    def terms(got):
+        return np.array([got[f"cost_{n}"] for n in TERMS])
+
+    zero, paper = jp.ScalarGain(jnp.float32(0.0)), jp.ScalarGain(jnp.float32(jp.PAPER_GAIN))
+    runs = [scipy_run(i) for i in range(3)]
+    assert [np.isfinite(t_c) for _, t_c in runs] == [False, False, True]
+    assert float(one_run(zero, 2).t_collision) == pytest.approx(runs[2][1], abs=1e-3)
+    want = np.mean([_numpy_cost(xs, np.zeros(len(ts)), float(eps.sbar[i]), cost, fmax)
+                    for i, (xs, _) in enumerate(runs)], axis=0)  # fmt: skip
+    assert want[3] > 0.1 * want.sum()  # the collision term is in play
+    got = evaluate(zero, CAM, eps, reference=ref, sim=SIM, cost=cost, dyn=dyn)
+    np.testing.assert_allclose(terms(got), want, rtol=1e-5, atol=1e-9)
+    assert got["collisions"] == 1
+
+    trajs = [one_run(paper, i) for i in range(3)]
     assert [bool(t.collided) for t in trajs] == [False, False, True]
-    for cost in costs:
-        want = np.mean([_numpy_cost(np.asarray(t.x), np.asarray(t.u), float(eps.sbar[i]), cost,
-                                    float(dyn.force_max))
-                        for i, t in enumerate(trajs)], axis=0)  # fmt: skip
-        assert want[2] > 1e-3  # the effort term is in play
-        got = float(closed_loop_cost(gain, CAM, eps, ref, SIM, cost, dyn))
-        assert got == pytest.approx(float(np.sum(want)), rel=1e-4), cost
+    want = np.mean([_numpy_cost(np.asarray(t.x), np.asarray(t.u), float(eps.sbar[i]), cost, fmax)
+                    for i, t in enumerate(trajs)], axis=0)  # fmt: skip
+    assert want[2] > 0.1 * want.sum()  # the effort term is in play
+    got = evaluate(paper, CAM, eps, reference=ref, sim=SIM, cost=cost, dyn=dyn)
+    np.testing.assert_allclose(terms(got), want, rtol=1e-5)
+    # and the sum tune minimizes
+    total = float(closed_loop_cost(paper, CAM, eps, ref, SIM, cost, dyn))
+    assert total == pytest.approx(float(want.sum()), rel=1e-5)
 
 
 # the same shapes and static settings as the CLI test below, so the two share one compilation
