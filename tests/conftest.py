@@ -10,7 +10,7 @@
 * XLA's CPU backend emits its fusions with the older elemental emitters, as the ``jaxpix``
   command does (``jaxpix.cli.XLA_CPU_FLAGS``, where jaxlib is a version they were measured
   on): for the 16 px oracle loop's gradient 6-8 s of compile time against 11-14 s with the
-  newer MLIR emitters (the default suite: 382 s against 614 s before this and the loop's
+  newer MLIR emitters (the default suite: 338 s against 667 s before this and the loop's
   observation traced once, ``closedloop._observe``, on this project's 2-core machine).
 * JAX's default, partitionable threefry compiles 3-4x slower on this backend than the
   classic one (20 parameter draws: 8.6 s against 2.4 s), and nearly every test draws random
