@@ -829,8 +829,8 @@ def _main(argv) -> int:
 
 
 # XLA's CPU options the command runs with (docs/speed.md, benchmarks/bench_xla_emitters.py):
-# the older elemental fusion emitters compile the closed loops' forward programs faster on
-# this project's CPU, and run them, and the gradients, at the same speed within its noise.
+# on this project's CPU the older elemental fusion emitters compile the closed loops and their
+# gradients 1.2-1.9x faster, and run them at the same speed or a few per cent faster.
 XLA_CPU_FLAGS = ("--xla_cpu_use_fusion_emitters=false",)
 
 
