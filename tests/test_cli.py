@@ -199,6 +199,12 @@ def test_the_console_script_sets_the_xla_options_then_runs_main(monkeypatch):
         cli.entry()
     assert stop.value.code == 0
     assert seen["flags"] == " ".join(["--xla_dump_to=/nowhere", *cli.XLA_CPU_FLAGS])
+    # the flags reach XLA only if importing the command did not start JAX's backend (an
+    # array built at import time anywhere in the package would)
+    probe = ("import jaxpix.cli; from jax._src import xla_bridge as xb; "
+             "print(xb.backends_are_initialized())")  # fmt: skip
+    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0 and out.stdout.strip() == "False", out.stderr[-500:]
 
 
 def test_simulate_writes_csv_plot_summary(tmp_path):
