@@ -225,11 +225,7 @@ def _comparison(theory: dict, empirical: dict) -> str:
     if theo_b is not None:
         return f"empirical {emp_b:.2f} {'<=' if emp_b <= theo_b else '>'} theoretical {theo_b:.2f}"
     fl = theory["x2_floor_m"]
-    lo, hi = theory.get("x2_domain_m", (0.0, 0.0))
-    corner = float(np.hypot(max(-lo, hi), theory.get("x3_max_mps", 15.0)))
-    edge = (
-        " (the evaluated box's corner: at least that)" if theory["radius"] >= corner - 1e-6 else ""
-    )
+    edge = " (the evaluated box's corner: at least that)" if theory["radius_at_grid_corner"] else ""
     return (
         f"the theorem's bound is not established inside its domain, the swept x2 range "
         f"(radius {theory['domain_radius']:.1f}): dV/dt may be positive out to r = "

@@ -137,5 +137,7 @@ def theorem2(
         "level": best["level"],
         "ultimate_bound": best["bound"],
         "domain_radius": float(r_dom),
+        # dV/dt > 0 out to the grid's farthest point: the true radius may be larger
+        "radius_at_grid_corner": bool(best["r"] >= float(R.max()) - 1e-9),
         "established": best["bound"] is not None,
     }

@@ -82,6 +82,9 @@ def test_theorem2_radius_and_bound():
     assert b1["ultimate_bound"] >= b1["radius"]  # the level set contains the ball
     huge = theorem2(x2, 500.0 * x2, 1e6, m2=m2, alpha2=alpha2)
     assert not huge["established"] and huge["ultimate_bound"] is None
+    # that radius is the grid's corner (x2 = 30 m, |x3| = 15 m/s), and says so; b1's is not
+    assert huge["radius"] == pytest.approx(np.hypot(30.0, 15.0)) and huge["radius_at_grid_corner"]
+    assert not b1["radius_at_grid_corner"]
     with pytest.raises(jp.JaxpixError, match="both sides of 0"):
         theorem2(np.linspace(1, 5, 9), np.ones(9), 1.0, m2=m2, alpha2=alpha2)
     for kwargs, match in (({"m2": -1.0}, "m2"), ({"kappas": []}, "kappas"), ({"n3": 2.5}, "n3")):
