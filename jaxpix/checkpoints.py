@@ -91,6 +91,8 @@ def save_checkpoint(
     aside, later = [], []
     if replace and root.is_dir():
         for old in root.glob(f".*{_ASIDE}"):  # left by a replacing save that was killed
+            if not old.name[1 : -len(_ASIDE)].isdigit():
+                continue  # not one of ours
             s = int(old.name[1 : -len(_ASIDE)])
             if not is_sealed(directory, s):  # its replacement never landed: it comes back
                 shutil.rmtree(_step_dir(directory, s), ignore_errors=True)

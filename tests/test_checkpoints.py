@@ -217,7 +217,9 @@ def test_an_artifact_save_replaces_the_same_and_later_steps_and_nothing_else(tmp
     meta = {"kind": "gain"}
     one = lambda v: {"g": np.full(3, v, np.float32)}  # noqa: E731
     save_checkpoint(tmp_path / "g", 10, one(1), meta, max_to_keep=2, replace=True)
+    (tmp_path / "g" / ".notes.replaced").mkdir()  # a name a replacing save never makes
     save_checkpoint(tmp_path / "g", 10, one(2), meta, max_to_keep=2, replace=True)
+    (tmp_path / "g" / ".notes.replaced").rmdir()  # left alone
     state, step, _ = restore_raw(tmp_path / "g")
     assert step == 10 and sorted(p.name for p in (tmp_path / "g").iterdir()) == ["10"]
     np.testing.assert_array_equal(state["g"], one(2)["g"])
