@@ -289,15 +289,15 @@ def worst(values, default: float | None = None) -> float:
     return float(np.max(vals))
 
 
-def worst_noff(rows: list[dict]) -> float:
-    """The worst no-feedforward equilibrium error over the cases where the oracle has one (a
-    learned curve without it counts as infinitely wrong); NaN where no case's oracle has
-    one: the target is then undefined, the exact pixel force never reaching the cruise force
-    over the grid, not missed."""
+def worst_noff(rows: list[dict], key: str = "eq_noff_rel_error") -> float:
+    """The worst no-feedforward equilibrium error (``key``: the learned one's, or the
+    rescaling warp's) over the cases where the oracle has one (a curve without it counts as
+    infinitely wrong); NaN where no case's oracle has one: the target is then undefined, the
+    exact pixel force never reaching the cruise force over the grid, not missed."""
     has = [r for r in rows if r["eq_noff_oracle_m"] is not None]
     if not has:
         return float("nan")
-    return worst(r["eq_noff_rel_error"] for r in has)
+    return worst(r[key] for r in has)
 
 
 def summarize_control(rows: list[dict]) -> list[dict]:
@@ -326,6 +326,11 @@ def summarize_control(rows: list[dict]) -> list[dict]:
                         (r["du_over_noff_tolerance"] for r in sel
                          if r.get("du_over_noff_tolerance") is not None),
                         default=float("nan")),
+                    # None where the curves came without the split and the warp
+                    "max_du_outside_car_N": worst_of("max_du_outside_car_N")
+                    if all("max_du_outside_car_N" in r for r in sel) else None,
+                    "worst_eq_noff_warp_rel": worst_noff(sel, "eq_noff_warp_rel_error")
+                    if all("eq_noff_warp_rel_error" in r for r in sel) else None,
                     "sign_ok": all(r["sign_ok"] for r in sel),
                     "sign_ok_where_oracle": all(r["sign_ok_where_oracle"] for r in sel),
                     "oracle_sign_ok": all(r["oracle_sign_ok"] for r in sel),
@@ -370,12 +375,14 @@ def control_markdown(summary: list[dict], targets: list[dict]) -> str:
 
     num = lambda v, f: "–" if np.isnan(v) else format(v, f)  # noqa: E731
     yes = lambda b: "yes" if b else "**no**"  # noqa: E731
+    opt = lambda v, f: "–" if v is None else f(v)  # noqa: E731
     lines = [
         "| cases | error | s̄ (m) | max abs(u - u*) (N) | saturated | RMS (N) | eq. error with "
         "ff, worst | without ff vs oracle, worst | oracle has one (cases) | 5 % of it in "
         "force, smallest (N) | abs(u - u*) there over that 5 %, worst case | sign right | "
-        "where the oracle's is | oracle's sign |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "where the oracle's is | oracle's sign | max abs(u - u*) from pixels away from the "
+        "car (N) | rescaling warp: without ff vs oracle, worst |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     lines += [
         f"| {r['split']} ({r['cases']}) | {r['kind']} | {r['sbar_m']:g} | {r['max_du_N']:.0f} "
@@ -383,7 +390,9 @@ def control_markdown(summary: list[dict], targets: list[dict]) -> str:
         f"| {pct(r['worst_eq_noff_rel'])} | {r['noff_oracle_roots']} "
         f"| {num(r['min_noff_tolerance_N'], '.0f')} "
         f"| {num(r['worst_du_over_noff_tolerance'], '.2g')} "
-        f"| {yes(r['sign_ok'])} | {yes(r['sign_ok_where_oracle'])} | {yes(r['oracle_sign_ok'])} |"
+        f"| {yes(r['sign_ok'])} | {yes(r['sign_ok_where_oracle'])} | {yes(r['oracle_sign_ok'])} "
+        f"| {opt(r['max_du_outside_car_N'], lambda v: f'{v:.0f}')} "
+        f"| {opt(r['worst_eq_noff_warp_rel'], pct)} |"
         for r in summary
     ]
     lines += ["", "| target | measured | limit | met |", "|---|---|---|---|"]
@@ -430,8 +439,8 @@ def control_report(synth: jp.Synthesizer, out: Path, *, quick: bool = False,
     pick = [i for i, c in enumerate(cases) if (c.street, c.colour) == EPS2_CASE and not c.position]
     sub = dataclasses.replace(
         curves, cases=tuple(cases[i] for i in pick), sbars=curves.sbars[:1],
-        star={k: v[pick][:, :1] for k, v in curves.star.items()},
-        hat={k: v[pick][:, :1] for k, v in curves.hat.items()},
+        **{f: {k: v[pick][:, :1] for k, v in getattr(curves, f).items()}
+           for f in ("star", "hat", "outside", "warp")},
     ) if pick and curves.sbars[0] == 10.0 else None  # fmt: skip
     eps2 = epsilon2(sub, "generalized", EPS2_REGION) if sub is not None else float("nan")
     summary = summarize_control(rows)

@@ -29,6 +29,7 @@ def _synth_config(meta: dict, directory) -> SynthConfig:
             name=str(meta.get("name", "custom")),
             grid=meta.get("grid", SamplerGrid.PIXEL_CENTRES),
             max_width=None if meta.get("max_width") is None else int(meta["max_width"]),
+            flow_deadzone=float(meta.get("flow_deadzone", 0.0)),
         )
     except (KeyError, TypeError, ValueError, JaxpixError):
         raise JaxpixError(

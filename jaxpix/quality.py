@@ -22,6 +22,16 @@ error, in one jitted, vmapped program per case. ``control_metrics`` reduces a cu
   flattens near the cruise force, a small force error is a large spacing error;
   ``du_at_noff_N``: |û - u*| there, the force error the learned reference makes, and
   ``du_over_noff_tolerance`` the two's ratio (below 1: the target holds, to first order);
+* ``max_du_outside_car_N``, ``rms_du_outside_car_N``: the part of û - u* made by pixels more
+  than ``CAR_MARGIN`` from either car (the frame's, the reference's). Where the exact error
+  is zero, a network that warps lane markings or windows can still move the mean: force that
+  does not come from the car, and does not carry over to streets it was not trained on;
+* ``max_du_warp_N``, ``eq_ff_warp_rel_error``, ``eq_noff_warp_rel_error``: the same for the
+  *rescaling warp*: the reference car's pixels resampled from where the frame shows the same
+  points (``rescaling_flow``), every other pixel the exact reference's, and the rendered
+  background as y0. It is what the car's geometric appearance flow costs at this resolution
+  when all else is perfect: a far car is a pixel or two wide, and resampling it blurs it into
+  the street, so even this warp asks for less force;
 * ``sign_ok``: whether û pushes the right way, û (s - s̄) < 0 (follower force -û accelerates
   when too far), at every grid spacing at least ``margin`` m from s̄; ``wrong_sign_m``: the
   spacings where it does not. At 64 x 64 the exact generalized curve itself wiggles through
@@ -47,7 +57,7 @@ from jaxpix.errors import JaxpixError, as_enum
 from jaxpix.layers import materialize
 from jaxpix.renderer import draw_leader, render_background
 from jaxpix.scene import get_leader, get_street
-from jaxpix.synthesizer import Synthesizer
+from jaxpix.synthesizer import SamplerGrid, Synthesizer, identity_grid, warp
 from jaxpix.utils import nearest_root
 
 KINDS = tuple(k.value for k in ErrorKind)  # the curves' keys
@@ -67,36 +77,84 @@ class Case:
 @dataclasses.dataclass(frozen=True)
 class ControlCurves:
     """u (N) per case (axis 0), s̄ (axis 1) and spacing (axis 2): ``star[kind]`` exact,
-    ``hat[kind]`` learned, for kind in ``KINDS``."""
+    ``hat[kind]`` learned, for kind in ``KINDS``; ``outside[kind]``: the part of û - u* that
+    pixels away from the car make (``CAR_MARGIN``); ``warp[kind]``: u with the rescaling
+    warp's reference (the module docstring) and the rendered background. The last two are
+    empty where a caller built the curves without them."""
 
     cases: tuple
     sbars: np.ndarray
     s: np.ndarray
     star: dict
     hat: dict
+    outside: dict = dataclasses.field(default_factory=dict)
+    warp: dict = dataclasses.field(default_factory=dict)
 
 
-def _program(camera: Camera, gain, s0: float, force_max: float):
+# Pixels within this many of either car's silhouette (the frame's or the reference's) count as
+# the car's when the force error is split: the sampler's bilinear footprint and the renderer's
+# antialiasing reach a pixel or two past the silhouette.
+CAR_MARGIN = 2
+
+
+def car_footprint(sil_y, sil_ref, margin: int = CAR_MARGIN):
+    """(..., H, W) bool: pixels within ``margin`` of where either silhouette is > 0."""
+    both = jnp.maximum(sil_y, sil_ref) > 0
+    k = 2 * margin + 1
+    dims = (1,) * (both.ndim - 2) + (k, k)
+    return jax.lax.reduce_window(both, False, jax.lax.bitwise_or, dims, (1,) * both.ndim, "SAME")
+
+
+def rescaling_flow(sil_ref, spacing, sbar, grid=None, snap: float = 1.0):
+    """The appearance flow a geometric warp of the car would use (normalised coordinates,
+    (H, W, 2)): on the reference car's pixels (``sil_ref`` (H, W) > 0), the point of the frame
+    where the same point of the car's rear face is seen, for a pitch-0 pinhole whose
+    principal point is the image centre: pixel centre x (s̄ / s); zero flow (a copy)
+    elsewhere. ``snap`` < 1 draws the sampled points toward the car's centre c (the mean of
+    its pixel centres, weighted by ``sil_ref``): (c + snap (p - c)) s̄ / s, sampling a far car
+    from its inner, purer pixels. Not a bound on what a network can do; the force that
+    resampling the frame's car gives at this resolution, where a far car is a pixel or two."""
+    h, w = sil_ref.shape
+    centres = identity_grid(h, w, SamplerGrid.PIXEL_CENTRES)
+    ident = identity_grid(h, w, SamplerGrid.PIXEL_CENTRES if grid is None else grid)
+    on = sil_ref > 0
+    weight = jnp.where(on, sil_ref, 0.0)[..., None]
+    c = jnp.sum(centres * weight, axis=(0, 1)) / jnp.maximum(jnp.sum(weight), 1e-12)
+    target = jnp.where(on[..., None], (c + snap * (centres - c)) * (sbar / spacing), centres)
+    return target - ident
+
+
+def _program(camera: Camera, gain, s0: float, force_max: float, snap: float = 1.0):
     @jax.jit
     def run(synth, street, leader, position, spacings, sbars):
         bg = render_background(camera, street, position)
-        draw = jax.vmap(lambda s: draw_leader(camera, leader, s, bg)[0])
+        draw = jax.vmap(lambda s: draw_leader(camera, leader, s, bg))
         # y once in memory: the network and the error images read the same values
-        y, ybar = materialize(draw(spacings)), draw(sbars)  # (S, H, W, 3), (B, H, W, 3)
+        (y, sil), (ybar, sil_bar) = draw(spacings), draw(sbars)  # (S, H, W, 3), (B, H, W, 3)
+        y = materialize(y)
         y0_hat = synth.batch(y, jnp.full(y.shape[0], s0, y.dtype))
+        grid = synth.config.grid
 
-        def per_sbar(sb, yb):
+        def per_sbar(sb, yb, sb_sil):
             hat = synth.batch(y, jnp.full(y.shape[0], sb, y.dtype))
-            u = lambda k, yb_, y0_: force_error(  # noqa: E731
-                force_max, gain, error_image(k, yb_, y, y0_), axis=(1, 2, 3)
-            )
-            return {
-                f"{who}_{k.value}": u(k, ref, y0)
-                for k in ErrorKind
-                for who, ref, y0 in (("star", yb, bg), ("hat", hat, y0_hat))
-            }
+            flows = jax.vmap(lambda s: rescaling_flow(sb_sil, s, sb, grid, snap))(spacings)
+            # the car resampled, every other pixel exact (the street behind a car the frame
+            # shows elsewhere included): what the warp of the car alone costs
+            resampled = jax.vmap(lambda i, f: warp(i, f, grid))(y, flows)
+            warped = jnp.where((sb_sil > 0)[..., None], resampled, yb)
+            away = ~car_footprint(sil, sb_sil[None])[..., None]
+            force = lambda e: force_error(force_max, gain, e, axis=(1, 2, 3))  # noqa: E731
+            out = {}
+            for k in ErrorKind:
+                e_star = error_image(k, yb, y, bg)
+                e_hat = error_image(k, hat, y, y0_hat)
+                out[f"star_{k.value}"] = force(e_star)
+                out[f"hat_{k.value}"] = force(e_hat)
+                out[f"outside_{k.value}"] = force(jnp.where(away, e_hat - e_star, 0.0))
+                out[f"warp_{k.value}"] = force(error_image(k, warped, y, bg))
+            return out
 
-        return jax.lax.map(lambda a: per_sbar(*a), (sbars, ybar))
+        return jax.lax.map(lambda a: per_sbar(*a), (sbars, ybar, sil_bar))
 
     return run
 
@@ -110,11 +168,13 @@ def control_curves(
     gain: float = PAPER_GAIN,
     s0: float = 40.0,
     dynamics: CarFollowing | None = None,
+    warp_snap: float = 1.0,
     progress: bool = False,
 ) -> ControlCurves:
     """The exact and learned control curves u(s) (N) for every case and s̄ (see the module
     docstring). ``s_grid``: spacings (m), default 4 to 80 every 0.5 m; ``dynamics`` gives
-    force_max (default: the road plant)."""
+    force_max (default: the road plant); ``warp_snap``: the rescaling warp's ``snap``
+    (``rescaling_flow``)."""
     from tqdm.auto import tqdm
 
     cases = tuple(cases)
@@ -131,7 +191,9 @@ def control_curves(
         raise JaxpixError("sbars must be a non-empty 1-D list of desired spacings > 0 metres")
     camera = Camera(width=synth.config.size, height=synth.config.size)
     dyn = CarFollowing() if dynamics is None else dynamics
-    run = _program(camera, gain, float(s0), float(dyn.force_max))
+    if not 0 < warp_snap <= 1:
+        raise JaxpixError(f"warp_snap must be in (0, 1] (1: the geometric warp), got {warp_snap!r}")
+    run = _program(camera, gain, float(s0), float(dyn.force_max), float(warp_snap))
     out = []
     for case in tqdm(cases, desc="control curves", unit="case", disable=not progress):
         res = run(synth, get_street(case.street), get_leader(case.colour), case.position,
@@ -144,6 +206,8 @@ def control_curves(
         s=s_grid,
         star={k: pick(f"star_{k}") for k in KINDS},
         hat={k: pick(f"hat_{k}") for k in KINDS},
+        outside={k: pick(f"outside_{k}") for k in KINDS},
+        warp={k: pick(f"warp_{k}") for k in KINDS},
     )
 
 
@@ -209,6 +273,17 @@ def control_metrics(
                 if o_noff is not None:
                     slope = abs(_at(curves.s, np.gradient(star, curves.s), o_noff))
                     tol, du_noff = slope * NOFF_TOLERANCE * o_noff, abs(_at(curves.s, du, o_noff))
+                extra = {}
+                if curves.outside:
+                    away = curves.outside[kind][i, j]
+                    extra["max_du_outside_car_N"] = float(np.abs(away).max())
+                    extra["rms_du_outside_car_N"] = float(np.sqrt(np.mean(away**2)))
+                if curves.warp:
+                    w = curves.warp[kind][i, j]
+                    w_ff, w_noff = equilibria(curves.s, w, sbar, fbar2, near_noff=o_noff)
+                    extra["max_du_warp_N"] = float(np.abs(w - star).max())
+                    extra["eq_ff_warp_rel_error"] = rel(w_ff, float(sbar))
+                    extra["eq_noff_warp_rel_error"] = rel(w_noff, o_noff)
                 rows.append({
                     **dataclasses.asdict(case),
                     "sbar_m": float(sbar),
@@ -230,5 +305,6 @@ def control_metrics(
                     "wrong_sign_m": [float(v) for v in bad[:20]],
                     "sign_ok_where_oracle": bool(np.setdiff1d(bad, bad_star).size == 0),
                     "oracle_sign_ok": bool(bad_star.size == 0),
+                    **extra,
                 })  # fmt: skip
     return rows

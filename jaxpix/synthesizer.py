@@ -72,14 +72,19 @@ class SynthConfig:
     """Static network settings: image ``size`` (a power of two, square), ``width_mult``, an
     optional cap ``max_width`` on every layer's channels (the two layers next to the 1 x 1
     bottleneck hold most parameters but little compute, so a cap widens the full-resolution
-    layers for fewer parameters than an uncapped width) and the sampler's identity
-    ``grid``."""
+    layers for fewer parameters than an uncapped width), the sampler's identity ``grid``, and
+    ``flow_deadzone``: a soft threshold on the flow, in normalised image coordinates (one
+    pixel is 2 / size), ``sign(f) max(|f| - flow_deadzone, 0)``. With it the network copies
+    every pixel whose flow it keeps inside the zone exactly, so the background cannot carry a
+    warp too small to see in the image but large in the control error's sum (0: none, the
+    paper's head)."""
 
     size: int = 64
     width_mult: float = 0.25
     name: str = "custom"
     grid: SamplerGrid = SamplerGrid.PIXEL_CENTRES
     max_width: int | None = None
+    flow_deadzone: float = 0.0
 
     def __post_init__(self):
         object.__setattr__(self, "grid", as_enum(SamplerGrid, self.grid, "sampler grid"))
@@ -91,16 +96,23 @@ class SynthConfig:
             isinstance(self.max_width, int) and self.max_width >= 2
         ):
             raise JaxpixError(f"max_width must be an integer >= 2 or None, got {self.max_width!r}")
+        if not 0.0 <= self.flow_deadzone < 1.0:
+            raise JaxpixError(
+                f"flow_deadzone must be in [0, 1) (normalised image coordinates; a pixel is "
+                f"2 / size), got {self.flow_deadzone!r}"
+            )
 
     def to_meta(self) -> dict:
-        """The JSON description saved with a checkpoint. The grid and the width cap are left out
-        while they have their defaults, so checkpoints written before the options existed still
-        match on resume."""
+        """The JSON description saved with a checkpoint. The grid, the width cap and the dead
+        zone are left out while they have their defaults, so checkpoints written before the
+        options existed still match on resume."""
         meta = dataclasses.asdict(self)
         if self.grid is SamplerGrid.PIXEL_CENTRES:
             del meta["grid"]
         if self.max_width is None:
             del meta["max_width"]
+        if self.flow_deadzone == 0.0:
+            del meta["flow_deadzone"]
         return meta
 
     @classmethod
@@ -144,7 +156,8 @@ def up_layer(x, w, b, fast: bool = True, autodiff: Autodiff = Autodiff.REVERSE):
 
 
 class FlowNet(nn.Module):
-    """Image (N, S, S, 3) in [0, 1] and sbar (N,) metres -> flow (N, S, S, 2) in [-1, 1].
+    """Image (N, S, S, 3) in [0, 1] and sbar (N,) metres -> flow (N, S, S, 2) in [-1, 1]
+    (after the config's dead zone, if any).
     ``fast`` selects the sub-pixel and dense forms (same parameters, same function), and
     ``autodiff`` the derivatives they carry (``Autodiff``).
     ``zero_head`` initialises the last conv to 0: training starts from the identity flow, the
@@ -180,7 +193,10 @@ class FlowNet(nn.Module):
             w, b = self._param(f"dec{i}", 4, cin, widths[i])
             x = nn.relu(up_layer(x, w, b, self.fast, ad))
             cin = widths[i]
-        return jnp.tanh(conv(x, *self._param("head", 3, widths[0], 2), 1, 1, self.fast, ad))
+        flow = jnp.tanh(conv(x, *self._param("head", 3, widths[0], 2), 1, 1, self.fast, ad))
+        if cfg.flow_deadzone:
+            flow = jnp.sign(flow) * jnp.maximum(jnp.abs(flow) - cfg.flow_deadzone, 0.0)
+        return flow
 
 
 def count_params(config: SynthConfig) -> int:
@@ -320,9 +336,14 @@ class Synthesizer:
         return FlowNet(self.config, autodiff=self.autodiff).apply(self.params, images, sbar)
 
     def batch(self, images: Float[Array, "N S S 3"], sbar: Float[Array, " N"]):
+        return self.batch_and_flow(images, sbar)[0]
+
+    def batch_and_flow(self, images: Float[Array, "N S S 3"], sbar: Float[Array, " N"]):
+        """``(views, flow)``: the synthesized views (N, S, S, 3) and the flow that made them."""
         grid, ad = self.config.grid, self.autodiff
         images = materialize(images)
-        return jax.vmap(lambda i, f: warp(i, f, grid, ad))(images, self.flow(images, sbar))
+        flow = self.flow(images, sbar)
+        return jax.vmap(lambda i, f: warp(i, f, grid, ad))(images, flow), flow
 
     def __call__(self, image: Float[Array, "S S 3"], sbar) -> Float[Array, "S S 3"]:
         sbar = jnp.reshape(jnp.asarray(sbar, image.dtype), (1,))

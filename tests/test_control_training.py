@@ -151,15 +151,108 @@ def test_background_term_is_the_l1_of_the_learned_background(views):
     np.testing.assert_allclose(t["loss"], t["l1"] + 2.0 * want, rtol=1e-5)
 
 
+def _car_terms_by_loops(y, hat, y0_hat, ybar, y0):
+    """(car, error_image) with NumPy loops over samples and pixels."""
+    car, err = [], []
+    for n in range(y.shape[0]):
+        ref = bg = err_sum = 0.0
+        n_ref = n_bg = n_any = 0
+        for i, j in np.ndindex(y.shape[1:3]):
+            in_ref = np.max(np.abs(ybar[n, i, j] - y[n, i, j])) > 1e-3
+            in_bg = np.max(np.abs(y[n, i, j] - y0[n, i, j])) > 1e-3
+            n_ref, n_bg, n_any = n_ref + in_ref, n_bg + in_bg, n_any + (in_ref or in_bg)
+            for c in range(3):
+                ref += in_ref * abs(hat[n, i, j, c] - ybar[n, i, j, c])
+                bg += in_bg * abs(y0_hat[n, i, j, c] - y0[n, i, j, c])
+                v, h, h0 = y[n, i, j, c], hat[n, i, j, c], y0_hat[n, i, j, c]
+                e_hat = abs(v - h0) - abs(h - h0)
+                e_star = abs(v - y0[n, i, j, c]) - abs(ybar[n, i, j, c] - y0[n, i, j, c])
+                err_sum += abs(e_hat - e_star)
+        car.append(0.5 * (ref / (3 * max(n_ref, 1)) + bg / (3 * max(n_bg, 1))))
+        err.append(err_sum / (3 * max(n_any, 1)))
+    return np.mean(car), np.mean(err)
+
+
+def test_car_pixel_terms_against_loops_and_their_gradient(views):
+    synth = _random_synth(2)
+    cfg = LossConfig(control=0.0, car=0.7, error_image=0.3)
+    t = jax.jit(lambda p: loss_terms(Synthesizer(TINY, p), views, cfg))(synth.params)
+    hat = synth.batch(views.y, views.sbar)
+    y0h = synth.batch(views.y, jnp.full_like(views.sbar, cfg.s0))
+    arrays = (views.y, hat, y0h, views.ybar, views.y0)
+    car, err = _car_terms_by_loops(*(np.asarray(a, np.float64) for a in arrays))
+    assert car > 1e-3 and err > 1e-3  # a random warp: both terms are live
+    np.testing.assert_allclose([t["car"], t["error_image"]], [car, err], rtol=1e-5)
+    np.testing.assert_allclose(t["loss"], t["l1"] + 0.7 * car + 0.3 * err, rtol=1e-5)
+
+    # the gradient, against the same sums written with the masks as NumPy constants
+    y, yb, y0 = (np.asarray(a) for a in (views.y, views.ybar, views.y0))
+    m_ref = (np.abs(yb - y).max(-1, keepdims=True) > 1e-3).astype(np.float32)
+    m_bg = (np.abs(y - y0).max(-1, keepdims=True) > 1e-3).astype(np.float32)
+    m_any = np.maximum(m_ref, m_bg)
+    assert 0 < m_ref.mean() < 0.5 and 0 < m_bg.mean() < 0.5  # the car, not the street
+    w2 = KINK_WIDTH**2
+    a = lambda x: jnp.sqrt(x**2 + w2) + jax.lax.stop_gradient(jnp.abs(x) - jnp.sqrt(x**2 + w2))  # noqa: E731
+
+    def plain(params):
+        s = Synthesizer(TINY, params)
+        h, h0 = s.batch(views.y, views.sbar), s.batch(views.y, jnp.full_like(views.sbar, 40.0))
+        per = lambda x, m: jnp.sum(x, (1, 2, 3)) / (3 * np.maximum(m.sum((1, 2, 3)), 1))  # noqa: E731
+        c = 0.5 * (per(m_ref * jnp.abs(h - yb), m_ref) + per(m_bg * jnp.abs(h0 - y0), m_bg))
+        e = per(jnp.abs(a(y - h0) - a(h - h0) - a(y - y0) + a(yb - y0)), m_any)
+        return jnp.mean(jnp.abs(h - yb)) + 0.7 * jnp.mean(c) + 0.3 * jnp.mean(e)
+
+    f = jax.jit(lambda p: loss_terms(Synthesizer(TINY, p), views, cfg)["loss"])
+    g, g_ref = jax.jit(jax.grad(f))(synth.params), jax.jit(jax.grad(plain))(synth.params)
+    scale = max(float(jnp.abs(x).max()) for x in jax.tree.leaves(g_ref))
+    for x, r in zip(jax.tree.leaves(g), jax.tree.leaves(g_ref), strict=True):
+        np.testing.assert_allclose(x, r, rtol=1e-3, atol=1e-5 * scale)  # float32 sums
+    # recorded only when set: runs from before the terms existed still resume
+    assert "car" not in LossConfig().to_dict() and cfg.to_dict()["car"] == 0.7
+
+
+def test_flow_supervision_against_loops(views):
+    synth = _random_synth(3)
+    cfg = LossConfig(control=0.0, flow=0.2, flow_snap=0.6)
+    t = jax.jit(lambda p: loss_terms(Synthesizer(TINY, p), views, cfg))(synth.params)
+    f_bar = np.asarray(synth.flow(views.y, views.sbar), np.float64)
+    f_0 = np.asarray(synth.flow(views.y, jnp.full_like(views.sbar, 40.0)), np.float64)
+    y, yb, y0 = (np.asarray(a, np.float64) for a in (views.y, views.ybar, views.y0))
+    terms = []
+    for n in range(y.shape[0]):  # loops over the pixels, NumPy
+        pix = list(np.ndindex(16, 16))
+        car = [(i, j) for i, j in pix if np.abs(yb[n, i, j] - y0[n, i, j]).max() > 1e-3]
+        obs = {(i, j) for i, j in pix if np.abs(y[n, i, j] - y0[n, i, j]).max() > 1e-3}
+        still = [p for p in pix if p not in obs and p not in car]
+        centre = {p: np.array([(2 * p[1] + 1) / 16 - 1, (2 * p[0] + 1) / 16 - 1]) for p in pix}
+        c = np.mean([centre[p] for p in car], axis=0)
+        ratio = float(views.sbar[n]) / float(views.spacing[n])
+        target = {p: (c + 0.6 * (centre[p] - c)) * ratio - centre[p] for p in car}
+        err = [np.abs(f_bar[n, i, j] - target[i, j]).sum() for i, j in car]
+        bar0 = [np.abs(f_bar[n, i, j]).sum() for i, j in still]
+        zero0 = [np.abs(f_0[n, i, j]).sum() for i, j in still]
+        assert car and still  # every sample has a car and a street around it
+        terms.append(8 * (sum(err) / (2 * len(car)) + 0.5 * sum(bar0) / (2 * len(still))
+                          + 0.5 * sum(zero0) / (2 * len(still))))  # fmt: skip
+    np.testing.assert_allclose(t["flow"], np.mean(terms), rtol=1e-5)
+    np.testing.assert_allclose(t["loss"], t["l1"] + 0.2 * t["flow"], rtol=1e-5)
+    # its gradient is the loss's: a small step against it lowers the loss
+    f = jax.jit(lambda p: loss_terms(Synthesizer(TINY, p), views, cfg)["loss"])
+    g = jax.jit(jax.grad(f))(synth.params)
+    assert f(jax.tree.map(lambda p, d: p - 1e-3 * d, synth.params, g)) < f(synth.params)
+    with pytest.raises(jp.JaxpixError, match="flow_snap"):
+        LossConfig(flow_snap=0.0)
+
+
 def test_paper_objective_is_the_l1_alone(views):
     synth = _random_synth()
     t = loss_terms(synth, views, LossConfig(control=0.0))
     hat = synth.batch(views.y, views.sbar)
     np.testing.assert_allclose(t["loss"], np.mean(np.abs(hat - views.ybar)), rtol=1e-6)
-    with pytest.raises(jp.JaxpixError, match="control and background weights"):
-        LossConfig(control=-1.0)
-    with pytest.raises(jp.JaxpixError, match="control and background weights"):
-        LossConfig(background=float("nan"))
+    for bad in ({"control": -1.0}, {"background": float("nan")}, {"car": -0.1},
+                {"error_image": float("nan")}):  # fmt: skip
+        with pytest.raises(jp.JaxpixError, match="weights and the plain share must be >= 0"):
+            LossConfig(**bad)
     with pytest.raises(jp.JaxpixError, match="penalty"):
         LossConfig(penalty="huber")
 
@@ -218,6 +311,16 @@ def test_a_synthesizer_that_copies_its_input_has_the_known_curve():
         assert r["max_du_N"] == pytest.approx(np.abs(star).max(), rel=1e-4, abs=1e-2)
         assert r["eq_noff_m"] is None  # 0 + fbar2 never crosses zero
         assert not r["sign_ok"]
+        # a copy's force error is -u*, and the exact error image is zero away from the cars:
+        # none of it comes from pixels outside the footprint
+        assert r["max_du_outside_car_N"] < 1e-3 * r["max_du_N"]
+    # the rescaling warp is the exact reference where no warp is needed (s = s̄); elsewhere
+    # it differs (at 16 px a car 20 m away is under a pixel)
+    for kind in ("plain", "generalized"):
+        w, star = curves.warp[kind][:, 0], curves.star[kind][:, 0]
+        at_sbar = np.searchsorted(s, 10.0)
+        np.testing.assert_allclose(w[:, at_sbar], star[:, at_sbar], atol=0.1)
+        assert np.abs(w - star).max() > 100
     # the exact curve is the oracle loop's own force: u* at s̄ is 0, to float32 rounding (one
     # unit in the last place of a pixel, 6e-8, is 0.4 N of F K = 6461 N x 983; the curve
     # spans thousands of newtons)
@@ -234,6 +337,37 @@ def test_a_synthesizer_that_copies_its_input_has_the_known_curve():
                                     (s, (np.nan,), "sbars")):  # fmt: skip
         with pytest.raises(jp.JaxpixError, match=match):
             control_curves(synth, cases, bad_sbars, bad_s)
+
+
+def test_rescaling_flow_moves_the_car_to_the_reference_spacing():
+    from jaxpix.quality import rescaling_flow
+    from jaxpix.renderer import draw_leader, render_background
+
+    cam = jp.Camera(width=128, height=128)
+    bg = render_background(cam, jp.get_street("downtown"))
+    leader = jp.get_leader("red")
+    y, _ = draw_leader(cam, leader, 6.0, bg)  # the frame: the car near, large
+    ybar, sil = draw_leader(cam, leader, 12.0, bg)  # the reference: half its size
+    inner = np.asarray(sil) > 0.999  # whole car pixels of the reference
+    assert inner.sum() > 40
+    moved = warp(y, rescaling_flow(sil, 6.0, 12.0))
+    err = np.abs(np.asarray(moved) - np.asarray(ybar)).max(-1)[inner]
+    copy = np.abs(np.asarray(y) - np.asarray(ybar)).max(-1)[inner]
+    inverse = np.abs(np.asarray(warp(y, rescaling_flow(sil, 12.0, 6.0))) - np.asarray(ybar))
+    assert np.median(err) < 0.02 and np.median(copy) > 0.1  # the copy shows the street
+    assert np.median(inverse.max(-1)[inner]) > 5 * np.median(err)  # s / s̄ would be wrong
+    # off the car the flow is zero: the pixel is copied
+    np.testing.assert_array_equal(np.asarray(moved)[np.asarray(sil) == 0],
+                                  np.asarray(y)[np.asarray(sil) == 0])  # fmt: skip
+    # snap: at s = s̄ the sampled point goes half way to the silhouette-weighted centre
+    sil_np = np.asarray(sil, np.float64)
+    jj, ii = np.meshgrid(np.arange(128), np.arange(128))
+    centres = np.stack([(2 * jj + 1) / 128 - 1, (2 * ii + 1) / 128 - 1], -1)
+    c = (centres * sil_np[..., None]).sum((0, 1)) / sil_np.sum()
+    half = np.asarray(rescaling_flow(sil, 12.0, 12.0, snap=0.5))
+    on = sil_np > 0
+    np.testing.assert_allclose(half[on], 0.5 * (c - centres[on]), atol=1e-6)
+    assert np.all(half[~on] == 0)
 
 
 # -- the sampler's identity grid -------------------------------------------------------------
@@ -332,7 +466,7 @@ def test_finetune_resumes_after_a_crash_bit_identical(tmp_path, monkeypatch):
     wide = jp.SynthConfig(size=16, width_mult=0.5, name="tiny-wide", max_width=64)
     kw = dict(init=init, steps=3, batch=2, stream=STREAM, eval_every=1, checkpoint_every=1,
               loss=LossConfig(penalty=Penalty.HUBER), progress=False,
-              widen_to=wide)  # fmt: skip  # the grown network resumes too
+              widen_to=wide, flow_deadzone=0.01)  # fmt: skip  # grown, thresholded: resumes
     finetune(tmp_path / "a", **kw)
     real = ft.make_step
 
@@ -352,7 +486,7 @@ def test_finetune_resumes_after_a_crash_bit_identical(tmp_path, monkeypatch):
     monkeypatch.setattr(ft, "make_step", real)
     assert finetune(tmp_path / "b", **kw)["resumed_from"] == 2
     a, b = jp.load_synthesizer(tmp_path / "a"), jp.load_synthesizer(tmp_path / "b")
-    assert a.config == b.config == wide
+    assert a.config == b.config == dataclasses.replace(wide, flow_deadzone=0.01)
     for x, y in zip(jax.tree.leaves(a.params), jax.tree.leaves(b.params), strict=True):
         np.testing.assert_array_equal(x, y)
     with pytest.raises(jp.JaxpixError, match="learning rate"):

@@ -366,3 +366,40 @@ def test_widen_keeps_the_function_and_adam_pulls_the_copies_apart(tmp_path):
         syn.widen(small, syn.SynthConfig(size=32, width_mult=0.5), jax.random.key(0))
     with pytest.raises(JaxpixError, match="max_width"):
         syn.SynthConfig(max_width=1)
+
+
+def test_flow_deadzone_is_a_soft_threshold_and_copies_inside_it(tmp_path):
+    from jaxpix.checkpoints import save_checkpoint
+    from jaxpix.errors import JaxpixError
+    from jaxpix.pretrained import load_synthesizer
+
+    cfg = syn.SynthConfig(size=16, width_mult=0.25)
+    dz = syn.SynthConfig(size=16, width_mult=0.25, flow_deadzone=0.05)
+    img = jax.random.uniform(jax.random.key(0), (2, 16, 16, 3))
+    sbar = jnp.array([10.0, 25.0])
+    net = syn.FlowNet(cfg, fast=False)
+    rng = np.random.default_rng(3)
+    shapes = jax.eval_shape(net.init, jax.random.key(1), img, sbar)
+    params = jax.tree.map(
+        lambda a: rng.uniform(-1, 1, a.shape).astype(np.float32) / np.sqrt(16 * a.shape[-1]), shapes
+    )
+    params["params"]["head_b"] = np.zeros(2, np.float32)  # flows of both signs, near 0
+    f = np.asarray(net.apply(params, img, sbar), np.float64)
+    # some flows on each side of the threshold, so both branches are exercised
+    assert 0.2 < np.mean(np.all(np.abs(f) < 0.05, axis=-1)) < 0.8
+    want = np.sign(f) * np.maximum(np.abs(f) - 0.05, 0.0)  # NumPy's soft threshold
+    got = syn.FlowNet(dz, fast=False).apply(params, img, sbar)
+    np.testing.assert_allclose(got, want, atol=1e-6)
+    # where the flow is in the zone the synthesized pixel is the camera's, exactly
+    inside = np.all(np.abs(f) < 0.05, axis=-1)
+    out = syn.Synthesizer(dz, params).batch(img, sbar)
+    np.testing.assert_array_equal(np.asarray(out)[inside], np.asarray(img)[inside])
+    assert not np.allclose(np.asarray(out)[~inside], np.asarray(img)[~inside])
+
+    # kept in the checkpoint's config and read back; absent while 0, as before the option
+    save_checkpoint(tmp_path / "d", 1, params, {**dz.to_meta(), "kind": "params"})
+    assert load_synthesizer(tmp_path / "d").config == dz
+    assert "flow_deadzone" not in cfg.to_meta()
+    for bad in (-0.1, 1.0, float("nan")):
+        with pytest.raises(JaxpixError, match="flow_deadzone"):
+            syn.SynthConfig(flow_deadzone=bad)

@@ -99,12 +99,14 @@ def finetune(
     checkpoint_every: int = 250,
     progress: bool = True,
     widen_to: SynthConfig | None = None,
+    flow_deadzone: float | None = None,
 ) -> dict:
     """Train to ``steps`` updates in total from the synthesizer in ``init`` (default: the
     shipped one), resuming from ``out_dir`` if it holds a checkpoint of the same settings.
     Adam with a cosine decay from ``lr`` to lr / 20 at ``steps``. ``widen_to``: first grow
     the network to that config's widths, computing the same function (``synthesizer.widen``,
-    its split drawn from ``seed``)."""
+    its split drawn from ``seed``). ``flow_deadzone``: train with this soft threshold on the
+    flow (``SynthConfig.flow_deadzone``; None keeps the start's)."""
     check_stage_args(lr, steps=steps, batch=batch, eval_every=eval_every,
                      checkpoint_every=checkpoint_every)  # fmt: skip
     loss = LossConfig() if loss is None else loss
@@ -114,6 +116,9 @@ def finetune(
     if widen_to is not None:
         grown_from = start_synth.config.to_meta()
         start_synth = widen(start_synth, widen_to, jax.random.split(jax.random.key(seed))[1])
+    if flow_deadzone is not None:
+        deadzone_cfg = dataclasses.replace(start_synth.config, flow_deadzone=float(flow_deadzone))
+        start_synth = start_synth.replace(config=deadzone_cfg)
     cfg = start_synth.config
     stream = StreamConfig(size=cfg.size) if stream is None else stream
     if stream.size != cfg.size:
@@ -243,13 +248,24 @@ def add_loss_args(ap: argparse.ArgumentParser, prefix: str = "") -> None:
                     help="the plain error share of the control term (generalized: 1)")  # fmt: skip
     ap.add_argument(f"--{prefix}penalty", choices=[p.value for p in Penalty], default="squared")
     ap.add_argument(f"--{prefix}clip", type=float, help="compare forces clipped to this throttle")
+    ap.add_argument(f"--{prefix}car", type=float, default=0.0,
+                    help="weight of the L1 over the car's pixels alone (both passes)")  # fmt: skip
+    ap.add_argument(f"--{prefix}error-image", type=float, default=0.0,
+                    help="weight of the generalized error image's L1 over the car's pixel "
+                    "count")  # fmt: skip
+    ap.add_argument(f"--{prefix}flow", type=float, default=0.0,
+                    help="weight of the flow's supervision by geometry (per pixel)")  # fmt: skip
+    ap.add_argument(f"--{prefix}flow-snap", type=float, default=0.7,
+                    help="the flow target's pull to the car's centre (1: geometric)")  # fmt: skip
 
 
 def loss_from_args(args: argparse.Namespace, prefix: str = "") -> LossConfig:
     get = lambda name: getattr(args, prefix.replace("-", "_") + name)  # noqa: E731
     return LossConfig(control=get("control"), background=get("background"),
                       plain=get("plain_weight"), penalty=Penalty(get("penalty")),
-                      clip=get("clip"))  # fmt: skip
+                      clip=get("clip"), car=get("car"),
+                      error_image=get("error_image"), flow=get("flow"),
+                      flow_snap=get("flow_snap"))  # fmt: skip
 
 
 def main(argv=None) -> int:
@@ -273,6 +289,12 @@ def main(argv=None) -> int:
         type=int,
         help="when growing: cap on any layer's channels (default: the start's)",
     )
+    ap.add_argument(
+        "--flow-deadzone",
+        type=float,
+        help="soft threshold on the flow, normalised coordinates (a pixel is 2 / size); "
+        "flows inside it copy their pixel exactly (default: the start's)",
+    )
     args = ap.parse_args(argv)
 
     def run():
@@ -284,6 +306,7 @@ def main(argv=None) -> int:
                 size, start.width_mult if args.width_mult is None else args.width_mult,
                 start.name if start.name.endswith("-wide") else f"{start.name}-wide", start.grid,
                 start.max_width if args.max_width is None else args.max_width,
+                start.flow_deadzone,
             )  # fmt: skip
         return finetune(
             args.output, init=args.init, steps=args.steps, batch=args.batch, lr=args.lr,
@@ -292,7 +315,7 @@ def main(argv=None) -> int:
                                 near_fraction=args.near_fraction, size=size),
             seed=args.seed,
             checkpoint_every=args.checkpoint_every, eval_every=args.checkpoint_every,
-            widen_to=grown,
+            widen_to=grown, flow_deadzone=args.flow_deadzone,
         )  # fmt: skip
 
     return stage_cli("jaxpix.train.finetune", argv, args, run)
