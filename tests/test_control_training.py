@@ -343,17 +343,21 @@ def test_rescaling_flow_moves_the_car_to_the_reference_spacing():
     from jaxpix.quality import rescaling_flow
     from jaxpix.renderer import draw_leader, render_background
 
-    cam = jp.Camera(width=128, height=128)
-    bg = render_background(cam, jp.get_street("downtown"))
-    leader = jp.get_leader("red")
-    y, _ = draw_leader(cam, leader, 6.0, bg)  # the frame: the car near, large
-    ybar, sil = draw_leader(cam, leader, 12.0, bg)  # the reference: half its size
+    cam = jp.Camera(width=64, height=64)
+
+    @jax.jit  # one program: op by op, the renderer dispatches hundreds of small kernels
+    def frames(street, leader):
+        bg = render_background(cam, street)
+        y, _ = draw_leader(cam, leader, 3.0, bg)  # the frame: the car near, large
+        return y, *draw_leader(cam, leader, 6.0, bg)  # the reference: half its size
+
+    y, ybar, sil = frames(jp.get_street("downtown"), jp.get_leader("red"))
     inner = np.asarray(sil) > 0.999  # whole car pixels of the reference
     assert inner.sum() > 40
-    moved = warp(y, rescaling_flow(sil, 6.0, 12.0))
+    moved = warp(y, rescaling_flow(sil, 3.0, 6.0))
     err = np.abs(np.asarray(moved) - np.asarray(ybar)).max(-1)[inner]
     copy = np.abs(np.asarray(y) - np.asarray(ybar)).max(-1)[inner]
-    inverse = np.abs(np.asarray(warp(y, rescaling_flow(sil, 12.0, 6.0))) - np.asarray(ybar))
+    inverse = np.abs(np.asarray(warp(y, rescaling_flow(sil, 6.0, 3.0))) - np.asarray(ybar))
     assert np.median(err) < 0.02 and np.median(copy) > 0.1  # the copy shows the street
     assert np.median(inverse.max(-1)[inner]) > 5 * np.median(err)  # s / s̄ would be wrong
     # off the car the flow is zero: the pixel is copied
@@ -361,10 +365,10 @@ def test_rescaling_flow_moves_the_car_to_the_reference_spacing():
                                   np.asarray(y)[np.asarray(sil) == 0])  # fmt: skip
     # snap: at s = s̄ the sampled point goes half way to the silhouette-weighted centre
     sil_np = np.asarray(sil, np.float64)
-    jj, ii = np.meshgrid(np.arange(128), np.arange(128))
-    centres = np.stack([(2 * jj + 1) / 128 - 1, (2 * ii + 1) / 128 - 1], -1)
+    jj, ii = np.meshgrid(np.arange(64), np.arange(64))
+    centres = np.stack([(2 * jj + 1) / 64 - 1, (2 * ii + 1) / 64 - 1], -1)
     c = (centres * sil_np[..., None]).sum((0, 1)) / sil_np.sum()
-    half = np.asarray(rescaling_flow(sil, 12.0, 12.0, snap=0.5))
+    half = np.asarray(rescaling_flow(sil, 6.0, 6.0, snap=0.5))
     on = sil_np > 0
     np.testing.assert_allclose(half[on], 0.5 * (c - centres[on]), atol=1e-6)
     assert np.all(half[~on] == 0)
