@@ -27,11 +27,11 @@ error, in one jitted, vmapped program per case. ``control_metrics`` reduces a cu
   is zero, a network that warps lane markings or windows can still move the mean: force that
   does not come from the car, and does not carry over to streets it was not trained on;
 * ``max_du_warp_N``, ``eq_ff_warp_rel_error``, ``eq_noff_warp_rel_error``: the same for the
-  *rescaling warp*: the reference car's pixels resampled from where the frame shows the same
-  points (``rescaling_flow``), every other pixel the exact reference's, and the rendered
-  background as y0. It is what the car's geometric appearance flow costs at this resolution
-  when all else is perfect: a far car is a pixel or two wide, and resampling it blurs it into
-  the street, so even this warp asks for less force;
+  *rescaling warp*: the reference car's pixels resampled from where the frame shows them
+  (``rescaling_flow``, a rear-plane approximation), every other pixel the exact reference's,
+  and the rendered background as y0. One reference warp, not a bound: what resampling the
+  frame's car costs at this resolution when all else is perfect (a far car is a pixel or
+  two wide, and resampling it blurs it into the street);
 * ``sign_ok``: whether û pushes the right way, û (s - s̄) < 0 (follower force -û accelerates
   when too far), at every grid spacing at least ``margin`` m from s̄; ``wrong_sign_m``: the
   spacings where it does not. At 64 x 64 the exact generalized curve itself wiggles through
@@ -98,7 +98,10 @@ CAR_MARGIN = 2
 
 
 def car_footprint(sil_y, sil_ref, margin: int = CAR_MARGIN):
-    """(..., H, W) bool: pixels within ``margin`` of where either silhouette is > 0."""
+    """(..., H, W) bool: pixels within ``margin`` (pixels, Chebyshev distance) of where either
+    silhouette is > 0."""
+    if not (isinstance(margin, int) and margin >= 0):
+        raise JaxpixError(f"margin must be a whole number of pixels >= 0, got {margin!r}")
     both = jnp.maximum(sil_y, sil_ref) > 0
     k = 2 * margin + 1
     dims = (1,) * (both.ndim - 2) + (k, k)
@@ -106,14 +109,17 @@ def car_footprint(sil_y, sil_ref, margin: int = CAR_MARGIN):
 
 
 def rescaling_flow(sil_ref, spacing, sbar, grid=None, snap: float = 1.0):
-    """The appearance flow a geometric warp of the car would use (normalised coordinates,
-    (H, W, 2)): on the reference car's pixels (``sil_ref`` (H, W) > 0), the point of the frame
-    where the same point of the car's rear face is seen, for a pitch-0 pinhole whose
-    principal point is the image centre: pixel centre x (s̄ / s); zero flow (a copy)
-    elsewhere. ``snap`` < 1 draws the sampled points toward the car's centre c (the mean of
-    its pixel centres, weighted by ``sil_ref``): (c + snap (p - c)) s̄ / s, sampling a far car
-    from its inner, purer pixels. Not a bound on what a network can do; the force that
-    resampling the frame's car gives at this resolution, where a far car is a pixel or two."""
+    """The appearance flow of a rear-plane warp of the car (normalised coordinates, (H, W, 2);
+    ``spacing`` s and ``sbar`` s̄ in metres): on the reference car's pixels (``sil_ref``
+    (H, W) > 0), the point of the frame where the same point is seen *if it lay on the car's
+    rear face*, for a pitch-0 pinhole whose principal point is the image centre: pixel
+    centre x (s̄ / s); zero flow (a copy) elsewhere. The cabin and roof lie 1.5 m and more
+    behind the rear face, where the exact ratio is (s̄ + dz) / (s + dz): the approximation is
+    good for a far car (dz << s) and off for the cabin of a near one. ``snap`` < 1 draws the
+    sampled points toward the car's centre c (the mean of its pixel centres, weighted by
+    ``sil_ref``): (c + snap (p - c)) s̄ / s, sampling a far car from its inner, purer pixels.
+    Not a bound on what a network can do; the force that resampling the frame's car gives at
+    this resolution, where a far car is a pixel or two."""
     h, w = sil_ref.shape
     centres = identity_grid(h, w, SamplerGrid.PIXEL_CENTRES)
     ident = identity_grid(h, w, SamplerGrid.PIXEL_CENTRES if grid is None else grid)

@@ -77,7 +77,8 @@ class SynthConfig:
     pixel is 2 / size), ``sign(f) max(|f| - flow_deadzone, 0)``. With it the network copies
     every pixel whose flow it keeps inside the zone exactly, so the background cannot carry a
     warp too small to see in the image but large in the control error's sum (0: none, the
-    paper's head)."""
+    paper's head). For fine-tuning a trained network: the zone's derivative is zero, so a
+    fresh network (whose flow starts at zero) would never leave it; pixel-centre grid only."""
 
     size: int = 64
     width_mult: float = 0.25
@@ -96,10 +97,15 @@ class SynthConfig:
             isinstance(self.max_width, int) and self.max_width >= 2
         ):
             raise JaxpixError(f"max_width must be an integer >= 2 or None, got {self.max_width!r}")
-        if not 0.0 <= self.flow_deadzone < 1.0:
+        if not (isinstance(self.flow_deadzone, int | float) and 0.0 <= self.flow_deadzone < 1.0):
             raise JaxpixError(
-                f"flow_deadzone must be in [0, 1) (normalised image coordinates; a pixel is "
-                f"2 / size), got {self.flow_deadzone!r}"
+                f"flow_deadzone must be a number in [0, 1) (normalised image coordinates; a "
+                f"pixel is 2 / size), got {self.flow_deadzone!r}"
+            )
+        if self.flow_deadzone and self.grid is SamplerGrid.AUTHORS:
+            raise JaxpixError(
+                "flow_deadzone needs the pixel-centre grid: on the authors' grid zero flow is a "
+                "zoom, not a copy; give grid='pixel_centres' or flow_deadzone=0"
             )
 
     def to_meta(self) -> dict:
@@ -323,6 +329,12 @@ class Synthesizer:
     @classmethod
     def init(cls, config: SynthConfig, key) -> Synthesizer:
         """A fresh, untrained synthesizer: ``FlowNet(config)``'s parameters from PRNG ``key``."""
+        if config.flow_deadzone:
+            raise JaxpixError(
+                "a fresh network with a flow dead zone cannot train (its flow starts at zero, "
+                "inside the zone, where the derivative is zero); init with flow_deadzone=0 and "
+                "add the zone when fine-tuning a trained one"
+            )
         x = jnp.zeros((1, config.size, config.size, 3))
         return cls(config, FlowNet(config).init(key, x, jnp.zeros((1,))))
 
@@ -368,10 +380,12 @@ def widen(synth: Synthesizer, config: SynthConfig, key) -> Synthesizer:
     included, which is blind to a gradient's scale) pulls the copies apart. Same size, grid
     and depth; every width at least the old one."""
     old = synth.config
-    if (config.size, config.grid) != (old.size, old.grid):
+    if (config.size, config.grid, config.flow_deadzone) != (
+        old.size, old.grid, old.flow_deadzone
+    ):  # fmt: skip
         raise JaxpixError(
-            f"widen keeps the image size and grid ({old.size} px, {old.grid}); got "
-            f"{config.size} px, {config.grid}"
+            f"widen keeps the image size, grid and flow dead zone ({old.size} px, {old.grid}, "
+            f"{old.flow_deadzone}); got {config.size} px, {config.grid}, {config.flow_deadzone}"
         )
     w_old, w_new = old.widths(), config.widths()
     if any(n < o for o, n in zip(w_old, w_new, strict=True)):

@@ -250,8 +250,8 @@ def test_paper_objective_is_the_l1_alone(views):
     hat = synth.batch(views.y, views.sbar)
     np.testing.assert_allclose(t["loss"], np.mean(np.abs(hat - views.ybar)), rtol=1e-6)
     for bad in ({"control": -1.0}, {"background": float("nan")}, {"car": -0.1},
-                {"error_image": float("nan")}):  # fmt: skip
-        with pytest.raises(jp.JaxpixError, match="weights and the plain share must be >= 0"):
+                {"error_image": float("nan")}, {"flow": -1.0}):  # fmt: skip
+        with pytest.raises(jp.JaxpixError, match="flow weights and the plain share must be >= 0"):
             LossConfig(**bad)
     with pytest.raises(jp.JaxpixError, match="penalty"):
         LossConfig(penalty="huber")
@@ -339,6 +339,24 @@ def test_a_synthesizer_that_copies_its_input_has_the_known_curve():
             control_curves(synth, cases, bad_sbars, bad_s)
 
 
+def test_car_footprint_is_the_pixels_within_the_margin_of_either_car():
+    from jaxpix.quality import car_footprint
+
+    rng = np.random.default_rng(4)
+    a = (rng.uniform(size=(2, 12, 12)) > 0.97) * rng.uniform(size=(2, 12, 12))
+    b = np.zeros((12, 12))
+    b[5, 7] = 0.3  # a partly covered pixel counts
+    got = np.asarray(car_footprint(jnp.asarray(a), jnp.asarray(b)[None], margin=2))
+    for n in range(2):  # Chebyshev distance to the nearest silhouette pixel, by loops
+        cars = [(i, j) for i, j in np.ndindex(12, 12) if a[n, i, j] > 0 or b[i, j] > 0]
+        for i, j in np.ndindex(12, 12):
+            near = any(max(abs(i - ci), abs(j - cj)) <= 2 for ci, cj in cars)
+            assert got[n, i, j] == near, (n, i, j)
+    assert 0 < got.mean() < 1
+    with pytest.raises(jp.JaxpixError, match="margin"):
+        car_footprint(jnp.asarray(a), jnp.asarray(b)[None], margin=-1)
+
+
 def test_rescaling_flow_moves_the_car_to_the_reference_spacing():
     from jaxpix.quality import rescaling_flow
     from jaxpix.renderer import draw_leader, render_background
@@ -358,8 +376,11 @@ def test_rescaling_flow_moves_the_car_to_the_reference_spacing():
     err = np.abs(np.asarray(moved) - np.asarray(ybar)).max(-1)[inner]
     copy = np.abs(np.asarray(y) - np.asarray(ybar)).max(-1)[inner]
     inverse = np.abs(np.asarray(warp(y, rescaling_flow(sil, 6.0, 3.0))) - np.asarray(ybar))
-    assert np.median(err) < 0.02 and np.median(copy) > 0.1  # the copy shows the street
-    assert np.median(inverse.max(-1)[inner]) > 5 * np.median(err)  # s / s̄ would be wrong
+    # the rear face (the car's first metre; most of its pixels here) lands where it should;
+    # the cabin and roof, further back, are off (the flow's rear-plane approximation)
+    assert np.mean(err < 0.02) > 0.5
+    assert np.mean(copy < 0.02) == 0  # the copy shows the street there
+    assert np.mean(inverse.max(-1)[inner] < 0.02) < 0.1  # s / s̄ would be wrong
     # off the car the flow is zero: the pixel is copied
     np.testing.assert_array_equal(np.asarray(moved)[np.asarray(sil) == 0],
                                   np.asarray(y)[np.asarray(sil) == 0])  # fmt: skip
@@ -496,6 +517,18 @@ def test_finetune_resumes_after_a_crash_bit_identical(tmp_path, monkeypatch):
     with pytest.raises(jp.JaxpixError, match="learning rate"):
         finetune(tmp_path / "c", **{**kw, "lr": float("nan")})
     assert not (tmp_path / "c").exists()
+
+
+def test_recorded_loss_settings_keep_their_keys_while_the_new_terms_are_off():
+    from jaxpix.train.closedloop import LoopConfig, loop_settings
+
+    # the keys a checkpoint recorded before the car, error-image and flow terms existed: a
+    # run written then must still resume (its settings are compared exactly)
+    old_keys = {"control", "plain", "background", "gain", "s0", "penalty", "huber_delta", "clip"}
+    assert set(loop_settings(LoopConfig())["anchor_loss"]) == old_keys
+    assert set(LossConfig().to_dict()) == old_keys
+    on = LossConfig(flow=0.1).to_dict()
+    assert on["flow"] == 0.1 and on["flow_snap"] == 0.7 and "car" not in on
 
 
 @pytest.mark.slow

@@ -390,16 +390,27 @@ def test_flow_deadzone_is_a_soft_threshold_and_copies_inside_it(tmp_path):
     want = np.sign(f) * np.maximum(np.abs(f) - 0.05, 0.0)  # NumPy's soft threshold
     got = syn.FlowNet(dz, fast=False).apply(params, img, sbar)
     np.testing.assert_allclose(got, want, atol=1e-6)
-    # where the flow is in the zone the synthesized pixel is the camera's, exactly
-    inside = np.all(np.abs(f) < 0.05, axis=-1)
-    out = syn.Synthesizer(dz, params).batch(img, sbar)
+    # where the flow is in the zone the synthesized pixel is the camera's, exactly (the mask
+    # from the network as it runs, so no pixel near the threshold can differ between forms)
+    thresholded = syn.Synthesizer(dz, params)
+    inside = np.all(np.asarray(thresholded.flow(img, sbar)) == 0, axis=-1)
+    assert 0.2 < inside.mean() < 0.8
+    out = thresholded.batch(img, sbar)
     np.testing.assert_array_equal(np.asarray(out)[inside], np.asarray(img)[inside])
     assert not np.allclose(np.asarray(out)[~inside], np.asarray(img)[~inside])
+    # refused where it cannot work: a fresh network (its zero flow never leaves the zone),
+    # the authors' grid (zero flow is a zoom there), widening into another zone
+    with pytest.raises(JaxpixError, match="fresh network"):
+        syn.Synthesizer.init(dz, jax.random.key(0))
+    with pytest.raises(JaxpixError, match="pixel-centre grid"):
+        syn.SynthConfig(flow_deadzone=0.05, grid="authors")
+    with pytest.raises(JaxpixError, match="dead zone"):
+        syn.widen(syn.Synthesizer(cfg, params), dz, jax.random.key(0))
 
     # kept in the checkpoint's config and read back; absent while 0, as before the option
     save_checkpoint(tmp_path / "d", 1, params, {**dz.to_meta(), "kind": "params"})
     assert load_synthesizer(tmp_path / "d").config == dz
     assert "flow_deadzone" not in cfg.to_meta()
-    for bad in (-0.1, 1.0, float("nan")):
+    for bad in (-0.1, 1.0, float("nan"), "0.1"):
         with pytest.raises(JaxpixError, match="flow_deadzone"):
             syn.SynthConfig(flow_deadzone=bad)

@@ -158,6 +158,14 @@ def make_eval(config, stream, loop: LoopConfig, sim: SimConfig, key):
     return jax.jit(lambda p: loop_cost(Synthesizer(config, p), camera, episodes, loop, sim))
 
 
+def loop_settings(loop: LoopConfig) -> dict:
+    """The settings a closed-loop checkpoint records (plain JSON). The anchor loss goes through
+    ``LossConfig.to_dict``, which leaves out weights that are off, so runs written before
+    the newer loss terms existed still resume."""
+    return json.loads(json.dumps({**dataclasses.asdict(loop),
+                                  "anchor_loss": loop.anchor_loss.to_dict()}))  # fmt: skip
+
+
 def finetune_loop(
     out_dir,
     *,
@@ -183,7 +191,7 @@ def finetune_loop(
         **cfg.to_meta(),
         "kind": "closedloop",
         "init": str(init or "shipped"),
-        "loop": json.loads(json.dumps(dataclasses.asdict(loop))),
+        "loop": loop_settings(loop),
         "stream": json.loads(json.dumps(dataclasses.asdict(stream))),
         "lr": float(lr),
         "seed": int(seed),

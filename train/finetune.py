@@ -116,7 +116,7 @@ def finetune(
     if widen_to is not None:
         grown_from = start_synth.config.to_meta()
         start_synth = widen(start_synth, widen_to, jax.random.split(jax.random.key(seed))[1])
-    if flow_deadzone is not None:
+    if flow_deadzone is not None:  # after widening, which keeps the start's zone
         deadzone_cfg = dataclasses.replace(start_synth.config, flow_deadzone=float(flow_deadzone))
         start_synth = start_synth.replace(config=deadzone_cfg)
     cfg = start_synth.config
@@ -254,7 +254,7 @@ def add_loss_args(ap: argparse.ArgumentParser, prefix: str = "") -> None:
                     help="weight of the generalized error image's L1 over the car's pixel "
                     "count")  # fmt: skip
     ap.add_argument(f"--{prefix}flow", type=float, default=0.0,
-                    help="weight of the flow's supervision by geometry (per pixel)")  # fmt: skip
+                    help="weight of the flow's supervision (its mean error in px)")  # fmt: skip
     ap.add_argument(f"--{prefix}flow-snap", type=float, default=0.7,
                     help="the flow target's pull to the car's centre (1: geometric)")  # fmt: skip
 

@@ -23,10 +23,11 @@
   mean, so a network can meet it with error drawn anywhere (lane markings warped so that
   they count as car); the error image's L1 bounds that mean and charges for every pixel;
 * optionally ``LossConfig.flow``, supervision of the flow itself from the renderer's geometry
-  (in pixels): on the reference car's pixels, toward where the frame shows the car, the
-  rescaling about the principal point by s̄ / s, drawn toward the car's centre by
-  ``flow_snap`` (1: the exact geometric flow, which blurs a far car a pixel or two wide into
-  the street; below 1 the car is sampled from its inner, purer pixels); on the pixels that
+  (mean |error| per flow component, in pixels): on the reference car's pixels (where ȳ
+  differs from y0), toward where the frame shows the car, the rescaling about the principal
+  point by s̄ / s of ``jaxpix.quality.rescaling_flow`` (a rear-plane approximation), drawn
+  toward the car's centre by ``flow_snap`` (1: no pull, which blurs a far car a pixel or two
+  wide into the street; below 1 the car is sampled from its inner, purer pixels); on the pixels that
   neither car touches, toward zero flow (an exact copy), in both passes. The image losses
   only see a flow through the 2 x 2 pixels it samples, so a network that looks for a far car
   in the wrong place gets no gradient toward it; this term tells it where.
@@ -70,7 +71,7 @@ class LossConfig:
     with a 40 m car in ŷ0 instead, the learned generalized error cannot see a leader far
     beyond s0 (|y - ŷ0| then grows with the distance instead of shrinking). ``car`` and
     ``error_image``: weights of the two car-pixel terms; ``flow``: weight of the flow's
-    supervision (per pixel of flow error), ``flow_snap`` its pull toward the car's centre
+    supervision (per pixel of mean flow error), ``flow_snap`` its pull toward the car's centre
     (module docstring; weights 0: off)."""
 
     control: float = 0.1
@@ -91,8 +92,8 @@ class LossConfig:
                    self.flow)  # fmt: skip
         if not all(w >= 0 for w in weights):
             raise JaxpixError(
-                "the control, background, car and error-image weights and the plain share "
-                f"must be >= 0, got {weights!r}"
+                "the control, background, car, error-image and flow weights and the plain "
+                f"share must be >= 0, got {weights!r}"
             )
         if not self.gain > 0:
             raise JaxpixError(f"the gain must be > 0, got {self.gain!r}")
@@ -159,7 +160,9 @@ def penalty(config: LossConfig, d):
 
 
 def loss_terms(synth: Synthesizer, batch: ViewBatch, config: LossConfig) -> dict:
-    """``{"l1", "control", "loss"}`` for one batch (jittable, differentiable in ``synth``)."""
+    """``{"l1", "control", "background", "loss"}`` for one batch, and ``"car"``,
+    ``"error_image"``, ``"flow"`` where their weights are set (jittable, differentiable in
+    ``synth``)."""
     hat, flow_bar = synth.batch_and_flow(batch.y, batch.sbar)
     l1 = jnp.mean(jnp.abs(hat - batch.ybar))
     zero = jnp.zeros(())
