@@ -166,13 +166,9 @@ def loss_terms(synth: Synthesizer, batch: ViewBatch, config: LossConfig) -> dict
     hat, flow_bar = synth.batch_and_flow(batch.y, batch.sbar)
     l1 = jnp.mean(jnp.abs(hat - batch.ybar))
     zero = jnp.zeros(())
-    extra = {}
-    if config.car > 0 or config.error_image > 0:
-        extra = {"car": zero, "error_image": zero}
-    if config.flow > 0:
-        extra["flow"] = zero
-    if not config.needs_background:
-        return {"l1": l1, "control": zero, "background": zero, **extra, "loss": l1}
+    if not config.needs_background:  # every other term is off
+        return {"l1": l1, "control": zero, "background": zero, "loss": l1}
+    extra = {}  # the car-pixel and flow terms, where their weights are set
     y, ybar, y0 = batch.y, batch.ybar, batch.y0
     y0_hat, flow_0 = synth.batch_and_flow(y, jnp.full_like(batch.sbar, config.s0))
     bg = jnp.mean(jnp.abs(y0_hat - y0))
