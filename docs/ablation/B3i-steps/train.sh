@@ -1,7 +1,7 @@
 #!/bin/bash
 # issue 13, session 30: B3i-steps = B3g + 4000 more steps of B3g's stage (seed 6): does the
 # flow-supervised objective keep improving with steps? Scored with
-# docs/ablation/score.sh runs/b13 B3i-steps 91.9 NOTE (B3g's minutes as the prior).
+# docs/ablation/score.sh runs/b13 B3i-steps 91.9 NOTE (B3g's minutes as the prior); 10.6 min here, alone.
 cd "$(dirname "$0")/../../.."  # the repository root
 bash docs/ablation/b3g.sh  # B3g, where this row starts
 mkdir -p runs/b13
