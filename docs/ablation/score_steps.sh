@@ -5,11 +5,13 @@
 # only that step. About 3 minutes a step here. Usage: score_steps.sh DIR NAME PRIOR STAGE_MIN
 # (PRIOR: the minutes before the stage; STAGE_MIN: the stage's own, prorated by step).
 set -e
+[ $# -eq 4 ] || { echo "usage: score_steps.sh DIR NAME PRIOR STAGE_MIN" >&2; exit 2; }
 dir=$1 name=$2 prior=$3 stage=$4
 here=$(cd "$(dirname "$0")" && pwd)
 cd "$here/../.."  # the repository root
 steps=$(ls "$dir/ckpt" | grep -E '^[0-9]+$' | sort -n)
 last=$(echo "$steps" | tail -1)
+[ "$(echo "$steps" | wc -w)" -ge 2 ] || { echo "error: $dir/ckpt keeps no step before the last; nothing to score" >&2; exit 2; }
 tmp=$(mktemp -d)
 trap 'rm -rf "$tmp"' EXIT
 for s in $steps; do

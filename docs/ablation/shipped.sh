@@ -4,6 +4,7 @@
 # is no longer shipped start there. A DEST that holds another checkpoint (say, one retrained
 # by the README's recipe) is refused rather than used.
 set -e
+[ $# -eq 2 ] || { echo "usage: shipped.sh COMMIT DEST" >&2; exit 2; }
 cd "$(dirname "$0")/../.."  # the repository root
 commit=$1 dest=$2
 tmp=$(mktemp -d)
