@@ -27,6 +27,7 @@ import numpy as np
 from flax import struct
 
 import jaxpix as jp
+from jaxpix.layers import materialize
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -70,6 +71,7 @@ def references(renderer):
         def observe(self, scene, spacing, sbar, position):
             bg = renderer.render_background(scene.camera, scene.street, position)
             y, _ = renderer.draw_leader(scene.camera, scene.leader, spacing, bg)
+            y = materialize(y)  # as LearnedReference.observe does
             return y, self.synth(y, sbar), self._y0(y, lambda: bg)
 
     @struct.dataclass

@@ -828,10 +828,17 @@ def _main(argv) -> int:
         return 2
 
 
-# XLA's CPU options the command runs with (docs/speed.md, benchmarks/bench_xla_emitters.py):
-# on this project's CPU the older elemental fusion emitters compile the closed loops and their
-# gradients 1.2-1.9x faster, and run them at the same speed or a few per cent faster.
-XLA_CPU_FLAGS = ("--xla_cpu_use_fusion_emitters=false",)
+# XLA's CPU options the command runs with (docs/speed.md, benchmarks/bench_xla_options.py), on
+# this project's CPU: the older elemental fusion emitters compile the closed loops and their
+# gradients 1.2-1.9x faster and run them as fast or a few per cent faster; XLA's plain
+# scheduler, in place of the one that runs independent operations concurrently, and YNNPACK
+# for dot products only (XLA's own convolutions and reductions) run the learned loop 23 %
+# faster (the synthesizer's forward pass 16 %, its training gradient 12 %), compile as fast.
+XLA_CPU_FLAGS = (
+    "--xla_cpu_use_fusion_emitters=false",
+    "--xla_cpu_enable_concurrency_optimized_scheduler=false",
+    "--xla_cpu_experimental_ynn_fusion_type=individual_dot",
+)
 
 
 def command_xla_flags(env, jaxlib_version: str) -> str | None:

@@ -28,6 +28,7 @@ from jaxtyping import Array, Float
 
 from jaxpix.camera import Camera
 from jaxpix.errors import JaxpixError, check_finite, check_range
+from jaxpix.layers import materialize
 from jaxpix.scene import LEADER_LAYERS, Leader, Street, leader_quads
 
 _EPS = 1e-4  # smallest ray slope towards a surface; keeps distances finite at the horizon
@@ -340,7 +341,13 @@ def render_background(camera: Camera, street: Street, position=0.0) -> Image:
     image = sky * (1.0 - top)[None] + facade * top[None]
     ground = _ground(camera, street, position, u, v)
     image = image * (1.0 - ground_cover)[None] + ground * ground_cover[None]
-    return jnp.moveaxis(_draw_boxes(image, *_furniture(camera, street, position)), 0, -1)
+    image = _draw_boxes(image, *_furniture(camera, street, position))
+    # Computed once into memory, channel-first: XLA's CPU fusion evaluates each output value
+    # on its own, so left to fuse with its consumers (the car drawn over it, the channel-last
+    # move, the error image) the background's per-pixel shading ran once per colour channel
+    # and per consumer. A vmapped 64-run loop's frame: learned 1.35x, oracle 2.18x faster
+    # (benchmarks/bench_against_commit.py, the same trajectories to the last bit).
+    return jnp.moveaxis(materialize(image), 0, -1)
 
 
 # ---------------------------------------------------------------------------------------------

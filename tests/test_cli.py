@@ -165,16 +165,23 @@ def test_subprocess_exit_status_and_help():
 def test_the_command_adds_its_xla_options_only_where_the_user_left_them():
     from jaxpix.cli import XLA_CPU_FLAGS, command_xla_flags
 
-    (flag,) = XLA_CPU_FLAGS
-    assert command_xla_flags({}, "0.10.2") == flag
+    flags = " ".join(XLA_CPU_FLAGS)
+    assert len(XLA_CPU_FLAGS) >= 2 and all(f.startswith("--xla_cpu_") for f in XLA_CPU_FLAGS)
+    assert command_xla_flags({}, "0.10.2") == flags
     mine = {"XLA_FLAGS": "--xla_dump_to=/d"}
-    assert command_xla_flags(mine, "0.10.2") == f"--xla_dump_to=/d {flag}"
-    option = flag.split("=")[0]
-    assert command_xla_flags({"XLA_FLAGS": f"{option}=true"}, "0.10.2") is None  # the user's
+    assert command_xla_flags(mine, "0.10.2") == f"--xla_dump_to=/d {flags}"
+    options = [f.split("=")[0] for f in XLA_CPU_FLAGS]
+    every = {"XLA_FLAGS": " ".join(f"{o}=1" for o in options)}
+    assert command_xla_flags(every, "0.10.2") is None  # the user set them all
+    # the user's setting of one option wins; the others are still added
+    first = {"XLA_FLAGS": f"{options[0]}=true"}
+    assert command_xla_flags(first, "0.10.2") == " ".join(
+        [f"{options[0]}=true", *XLA_CPU_FLAGS[1:]]
+    )
     assert command_xla_flags({"JAXPIX_XLA_DEFAULTS": "1"}, "0.10.2") is None
     assert command_xla_flags({}, "0.11.0") is None  # not measured there: an unknown flag aborts
-    longer = {"XLA_FLAGS": f"{option}_extra=1"}  # another flag sharing the name's prefix
-    assert command_xla_flags(longer, "0.10.2") == f"{option}_extra=1 {flag}"
+    longer = {"XLA_FLAGS": f"{options[0]}_extra=1"}  # another flag sharing the name's prefix
+    assert command_xla_flags(longer, "0.10.2") == f"{options[0]}_extra=1 {flags}"
 
 
 def test_the_console_script_sets_the_xla_options_then_runs_main(monkeypatch):

@@ -248,7 +248,8 @@ def test_paper_objective_is_the_l1_alone(views):
     synth = _random_synth()
     t = loss_terms(synth, views, LossConfig(control=0.0))
     hat = synth.batch(views.y, views.sbar)
-    np.testing.assert_allclose(t["loss"], np.mean(np.abs(hat - views.ybar)), rtol=1e-6)
+    # two float32 means over the same values, summed in different orders
+    np.testing.assert_allclose(t["loss"], np.mean(np.abs(hat - views.ybar)), rtol=1e-5)
     for bad in ({"control": -1.0}, {"background": float("nan")}, {"car": -0.1},
                 {"error_image": float("nan")}, {"flow": -1.0}):  # fmt: skip
         with pytest.raises(jp.JaxpixError, match="flow weights and the plain share must be >= 0"):
