@@ -4,9 +4,12 @@ Reads ``jaxpix/renderer.py``, ``jaxpix/layers.py`` and ``jaxpix/synthesizer.py``
 (``git show``), imports them beside the working tree's, and times the vmapped learned loop
 (render, two synthesizer passes, generalized error, ODE) and the oracle loop (render and two
 car draws) with each, alternately. Prints ms per trajectory frame, the ratio REV / now and
-the largest spacing difference between the two (the same loop to float32 rounding).
+the largest spacing difference between the two (the same loop to float32 rounding). With
+``--gradient``, also the reverse-mode gradient of a closed-loop cost (mean squared x1) with
+respect to the gain, and the two gradients' relative difference.
 
     python benchmarks/bench_against_commit.py REV [--batch 64] [--frames 50] [--repeats 7]
+        [--gradient]
 
 Needs a git checkout; the rest of the package (dynamics, control, loop) is the working tree's.
 """
@@ -91,6 +94,7 @@ def main() -> None:
     ap.add_argument("--batch", type=int, default=64)
     ap.add_argument("--frames", type=int, default=50)
     ap.add_argument("--repeats", type=int, default=7)
+    ap.add_argument("--gradient", action="store_true", help="also time the reverse-mode gradient")
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         rev_renderer, rev_synth = load_commit(args.rev, Path(tmp))
@@ -126,6 +130,32 @@ def main() -> None:
                     times[i].append(time.perf_counter() - t0)
             old, new = (float(np.median(t)) / (n * sim.n_frames) * 1e3 for t in times)
             print(f"| {name} | {old:.3f} ms | {new:.3f} ms | {old / new:.2f} | {diff:.1e} m |")
+            if args.gradient:
+                _gradients(name, scene, dyn, ctrl, sim, refs, x0s, args.repeats)
+
+
+def _gradients(name, scene, dyn, ctrl, sim, refs, x0s, repeats):
+    """The reverse-mode gradient of mean(x1^2) with respect to the gain, through each."""
+
+    def cost(gain, ref):
+        c = ctrl.replace(gain=gain)
+        runs = jax.vmap(lambda x: jp.simulate(scene, dyn, c, x, reference=ref, config=sim))
+        return jnp.mean(runs(x0s).x[:, :, 1] ** 2)
+
+    k = jnp.float32(ctrl.gain)
+    fs = [jax.jit(jax.grad(lambda g, r=r: cost(g, r))) for r in refs]
+    a, b = (float(f(k)) for f in fs)
+    times = [[], []]
+    for _ in range(max(1, repeats // 2)):
+        for i, f in enumerate(fs):
+            t0 = time.perf_counter()
+            jax.block_until_ready(f(k))
+            times[i].append(time.perf_counter() - t0)
+    old, new = (float(np.median(t)) for t in times)
+    rel = abs(a - b) / max(abs(b), 1e-30)
+    print(
+        f"| {name}, gradient | {old:.2f} s | {new:.2f} s | {old / new:.2f} | {rel:.1e} (relative) |"
+    )
 
 
 if __name__ == "__main__":

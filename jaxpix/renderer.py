@@ -96,9 +96,36 @@ def quad_coverage(camera: Camera, geom: Float[Array, "8"]) -> Float[Array, "H W"
     flat = jnp.abs(dv) < 1e-6
     t = jnp.where(flat, 0.5, (vc - va) / jnp.where(flat, 1.0, dv))
     ul, ur = ua0 + t * (ub0 - ua0), ua1 + t * (ub1 - ua1)
-    left, right = jnp.minimum(ul, ur)[:, None], jnp.maximum(ul, ur)[:, None]
-    cov_u = _overlap(left, right, cols[None, :], cols[None, :] + 1.0)
-    return cov_v[:, None] * jnp.minimum(cov_u, 1.0)
+    return _row_spans(cov_v, jnp.minimum(ul, ur), jnp.maximum(ul, ur), cols)
+
+
+@jax.custom_jvp
+def _row_spans(cov_v, left, right, cols):
+    """Coverage (H, W) of rows covered ``cov_v`` (H,) between columns ``left`` and ``right``
+    (H,): ``cov_v`` times each pixel's overlap with [left, right].
+
+    Its derivative is written out: differentiated by JAX, every pixel's derivative carried
+    the row's geometry with it, and XLA recomputed that per pixel in the reverse pass (the
+    car's coverage was a third of a learned loop's gradient, 0.11 of 0.39 s per frame of 64
+    runs). Here a pixel contributes only its two edge indicators."""
+    return cov_v[:, None] * _overlap(left[:, None], right[:, None], cols[None, :], cols + 1.0)
+
+
+@_row_spans.defjvp
+def _row_spans_jvp(primals, tangents):
+    cov_v, left, right, cols = primals
+    t_v, t_l, t_r, _ = tangents
+    lo, hi = cols[None, :], cols[None, :] + 1.0
+    a, b = left[:, None], right[:, None]
+    ov = jnp.minimum(b, hi) - jnp.maximum(a, lo)
+    span = jnp.maximum(ov, 0.0)
+    inside = (ov > 0).astype(span.dtype)
+    # d span = [span > 0] ([right < hi] d right - [left > lo] d left)
+    d_r = inside * (b < hi).astype(span.dtype)
+    d_l = inside * (a > lo).astype(span.dtype)
+    out = cov_v[:, None] * span
+    t_out = t_v[:, None] * span + cov_v[:, None] * (d_r * t_r[:, None] - d_l * t_l[:, None])
+    return out, t_out
 
 
 # ---------------------------------------------------------------------------------------------
@@ -386,15 +413,20 @@ def draw_leader(
     One background serves several spacings (the camera image and the oracle reference at the
     same position differ only by where the car is)."""
     quads = leader_quads(leader, jnp.maximum(spacing, camera.near))
-    cover = jax.vmap(lambda g: quad_coverage(camera, g))(quads.geom)
+    stack = jax.vmap(lambda g: quad_coverage(camera, g))(quads.geom)
+    # one split, not an index per use: the reverse pass of each index was a pad to the whole
+    # (P, H, W) stack, 16 of them summed per frame (a tenth of a learned loop's gradient);
+    # a split's is one concatenation
+    cover = [c[0] for c in jnp.split(stack, stack.shape[0])]
     # The layers are static and few: an unrolled "over" that XLA fuses, instead of segment
     # sums and a scan over layers (0.6-1.0 ms against 0.06 ms per 64 x 64 frame, vmapped).
     # Parts of one layer add their coverage and mix their colours by coverage; a one-part
     # layer keeps its single colour. "Over" is associative: the car alone gives a
     # premultiplied colour P and a transmittance T, and the image is background * T + P.
-    paint_all = jnp.zeros(cover.shape[1:] + (3,), cover.dtype)
-    trans = jnp.ones(cover.shape[1:], cover.dtype)
-    keep = jnp.ones(cover.shape[1:], cover.dtype)  # 1 - silhouette so far
+    shape, dtype = stack.shape[1:], stack.dtype
+    paint_all = jnp.zeros(shape + (3,), dtype)
+    trans = jnp.ones(shape, dtype)
+    keep = jnp.ones(shape, dtype)  # 1 - silhouette so far
     for layer in range(LEADER_LAYERS[-1] + 1):
         parts = [p for p, lay in enumerate(LEADER_LAYERS) if lay == layer]
         a = sum(cover[p] for p in parts)

@@ -106,6 +106,24 @@ def test_shipped_checkpoint_loads_and_synthesizes():
         assert r["l1"] < 0.9 * r["copy_l1"] and r["psnr_db"] > r["copy_psnr_db"] + 1.5, r
 
 
+def test_learned_reference_runs_the_encoder_once():
+    # ybar = I_Syn(sbar, y) and y0 = I_Syn(s0, y) read the same frame and differ only after
+    # the bottleneck, where the spacing joins: the compiled observation holds one encoder
+    synth = _synth(zero_head=False)
+    ref = jp.LearnedReference(synth, s0=40.0)
+    scene = jp.Scene(CAM, jp.get_street("downtown"), jp.get_leader("red"))
+    y = jax.random.uniform(jax.random.key(1), (16, 16, 3))
+
+    def convolutions(f, *args):
+        return jax.jit(f).lower(*args).compile().as_text().count(" convolution(")
+
+    one = convolutions(lambda a: synth(a, 10.0), y)
+    apart = convolutions(lambda a, b: (synth(a, 10.0), synth(b, 40.0)), y, y)
+    both = convolutions(lambda a: ref(scene, a, 10.0, 0.0), y)
+    assert one > 0 and apart == 2 * one
+    assert both < apart  # the encoder's convolutions once, the decoder's twice
+
+
 def test_learned_generalized_force_derivatives_match_finite_differences():
     """With the learned background y0 = I_Syn(s0, y), y - y0 is at rounding level over much of
     the image. The force's derivatives (what the closed-loop gradient and gain tuning use) must

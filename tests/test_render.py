@@ -72,6 +72,32 @@ def test_quad_coverage_is_exact_area():
         np.testing.assert_allclose(cov.sum(), area, rtol=1e-4, atol=1e-3)
 
 
+def test_row_spans_derivatives_match_autodiff_of_the_plain_form():
+    # the coverage's written-out JVP (and the VJP JAX transposes from it) against JAX's own
+    # derivatives of the same formula, at random rows that start and end inside, outside and
+    # across pixels
+    def plain(cov_v, left, right, cols):
+        return cov_v[:, None] * jnp.maximum(
+            jnp.minimum(right[:, None], cols + 1.0) - jnp.maximum(left[:, None], cols), 0.0
+        )
+
+    rng = np.random.default_rng(5)
+    cols = jnp.arange(12, dtype=jnp.float32)
+    cov_v = jnp.asarray(rng.uniform(0, 1, 9), jnp.float32)
+    left = jnp.asarray(rng.uniform(-3, 10, 9), jnp.float32)
+    right = left + jnp.asarray(rng.uniform(0, 6, 9), jnp.float32)
+    args = (cov_v, left, right)
+    tangents = tuple(jnp.asarray(rng.normal(size=9), jnp.float32) for _ in range(3))
+    fast = lambda *a: renderer._row_spans(*a, cols)  # noqa: E731
+    ref = lambda *a: plain(*a, cols)  # noqa: E731
+    np.testing.assert_array_equal(fast(*args), ref(*args))
+    np.testing.assert_allclose(jax.jvp(fast, args, tangents)[1], jax.jvp(ref, args, tangents)[1],
+                               rtol=1e-6, atol=1e-6)  # fmt: skip
+    g = jnp.asarray(rng.normal(size=(9, 12)), jnp.float32)
+    for a, b in zip(jax.vjp(fast, *args)[1](g), jax.vjp(ref, *args)[1](g), strict=True):
+        np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-5)
+
+
 def test_pulse_matches_brute_force_average():
     rng = np.random.default_rng(1)
     for _ in range(50):
