@@ -832,8 +832,9 @@ def _main(argv) -> int:
 # this project's CPU: the older elemental fusion emitters compile the closed loops and their
 # gradients 1.2-1.9x faster and run them as fast or a few per cent faster; XLA's plain
 # scheduler, in place of the one that runs independent operations concurrently, and YNNPACK
-# for dot products only (XLA's own convolutions and reductions) run the learned loop 23 %
-# faster (the synthesizer's forward pass 16 %, its training gradient 12 %), compile as fast.
+# for dot products only (XLA's own convolutions and reductions) run the learned loop 23-30 %
+# faster (the synthesizer's forward pass 16 %, its training gradient 12 %) and the oracle loop
+# 2-8 % slower, and compile as fast.
 XLA_CPU_FLAGS = (
     "--xla_cpu_use_fusion_emitters=false",
     "--xla_cpu_enable_concurrency_optimized_scheduler=false",

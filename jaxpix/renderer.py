@@ -104,10 +104,10 @@ def _row_spans(cov_v, left, right, cols):
     """Coverage (H, W) of rows covered ``cov_v`` (H,) between columns ``left`` and ``right``
     (H,): ``cov_v`` times each pixel's overlap with [left, right].
 
-    Its derivative is written out: differentiated by JAX, every pixel's derivative carried
-    the row's geometry with it, and XLA recomputed that per pixel in the reverse pass (the
-    car's coverage was a third of a learned loop's gradient, 0.11 of 0.39 s per frame of 64
-    runs). Here a pixel contributes only its two edge indicators."""
+    Its derivative is written out (a pixel contributes its two edge indicators): with JAX's
+    own, XLA's reverse pass recomputed the row's geometry at every pixel. With the split in
+    ``draw_leader``, a learned loop's gradient 1.21x faster, the oracle's (with the
+    background's change) 2.9x (docs/speed.md)."""
     return cov_v[:, None] * _overlap(left[:, None], right[:, None], cols[None, :], cols + 1.0)
 
 
@@ -369,11 +369,11 @@ def render_background(camera: Camera, street: Street, position=0.0) -> Image:
     ground = _ground(camera, street, position, u, v)
     image = image * (1.0 - ground_cover)[None] + ground * ground_cover[None]
     image = _draw_boxes(image, *_furniture(camera, street, position))
-    # Computed once into memory, channel-first: XLA's CPU fusion evaluates each output value
-    # on its own, so left to fuse with its consumers (the car drawn over it, the channel-last
-    # move, the error image) the background's per-pixel shading ran once per colour channel
-    # and per consumer. A vmapped 64-run loop's frame: learned 1.35x, oracle 2.18x faster
-    # (benchmarks/bench_against_commit.py, the same trajectories to the last bit).
+    # Computed once into memory: XLA's CPU fusion evaluates each output value on its own, so
+    # left to fuse into its consumers (the frame, the oracle's reference and background, the
+    # error image) the background was shaded again in each. The oracle loop's frame: 2.0-2.2x
+    # faster (benchmarks/bench_against_commit.py, the same trajectories to the last bit); the
+    # learned loop, whose frame is computed into memory anyway, 0.96-1.35x in three runs.
     return jnp.moveaxis(materialize(image), 0, -1)
 
 
@@ -415,8 +415,7 @@ def draw_leader(
     quads = leader_quads(leader, jnp.maximum(spacing, camera.near))
     stack = jax.vmap(lambda g: quad_coverage(camera, g))(quads.geom)
     # one split, not an index per use: the reverse pass of each index was a pad to the whole
-    # (P, H, W) stack, 16 of them summed per frame (a tenth of a learned loop's gradient);
-    # a split's is one concatenation
+    # (P, H, W) stack, 16 of them summed per frame; a split's is one concatenation
     cover = [c[0] for c in jnp.split(stack, stack.shape[0])]
     # The layers are static and few: an unrolled "over" that XLA fuses, instead of segment
     # sums and a scan over layers (0.6-1.0 ms against 0.06 ms per 64 x 64 frame, vmapped).

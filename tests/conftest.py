@@ -7,11 +7,12 @@
   are the same; floating-point contraction into fused multiply-adds is not, so results can
   move in the last bits (tolerances allow it). The programs run slower, which the tests'
   tiny sizes do not feel.
-* XLA's CPU backend emits its fusions with the older elemental emitters, as the ``jaxpix``
-  command does (``jaxpix.cli.XLA_CPU_FLAGS``, where jaxlib is a version they were measured
-  on): for the 16 px oracle loop's gradient 6-8 s of compile time against 11-14 s with the
-  newer MLIR emitters (the default suite: 338 s against 667 s before this and the loop's
-  observation traced once, ``closedloop._observe``, on this project's 2-core machine).
+* XLA's CPU backend runs with the ``jaxpix`` command's options (``jaxpix.cli.XLA_CPU_FLAGS``,
+  where jaxlib is a version they were measured on): the older elemental fusion emitters
+  (for the 16 px oracle loop's gradient 6-8 s of compile time against 11-14 s with the
+  newer MLIR emitters; the default suite: 338 s against 667 s before this and the loop's
+  observation traced once, ``closedloop._observe``, on this project's 2-core machine), XLA's
+  plain scheduler and YNNPACK for dot products only (docs/speed.md).
 * JAX's default, partitionable threefry compiles 3-4x slower on this backend than the
   classic one (20 parameter draws: 8.6 s against 2.4 s), and nearly every test draws random
   numbers inside a compiled function. The tests assert properties that hold for any random
