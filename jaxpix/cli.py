@@ -832,9 +832,9 @@ def _main(argv) -> int:
 # this project's CPU: the older elemental fusion emitters compile the closed loops and their
 # gradients 1.2-1.9x faster and run them as fast or a few per cent faster; XLA's plain
 # scheduler, in place of the one that runs independent operations concurrently, and YNNPACK
-# for dot products only (XLA's own convolutions and reductions) run the learned loop 23-30 %
-# faster (the synthesizer's forward pass 16 %, its training gradient 12 %) and the oracle loop
-# 2-8 % slower, and compile as fast.
+# for dot products only (XLA's own convolutions and reductions) take 23-30 % less time for the
+# learned loop (the synthesizer's forward pass 16 %, its training gradient 12 %) and 2-8 % more
+# for the oracle loop; compile times move by -16 to +30 %.
 XLA_CPU_FLAGS = (
     "--xla_cpu_use_fusion_emitters=false",
     "--xla_cpu_enable_concurrency_optimized_scheduler=false",
@@ -844,9 +844,9 @@ XLA_CPU_FLAGS = (
 
 def command_xla_flags(env, jaxlib_version: str) -> str | None:
     """The ``XLA_FLAGS`` the command runs with, or None to leave the environment alone: the
-    user's flags plus ``XLA_CPU_FLAGS``, unless the user set those options themselves or
-    ``JAXPIX_XLA_DEFAULTS=1``, or jaxlib is a version they were not measured on (XLA aborts
-    the process on a flag it does not know)."""
+    user's flags plus each of ``XLA_CPU_FLAGS`` whose option the user did not set, none
+    where ``JAXPIX_XLA_DEFAULTS=1`` or jaxlib is a version they were not measured on (XLA
+    aborts the process on a flag it does not know)."""
     if env.get("JAXPIX_XLA_DEFAULTS") == "1" or not jaxlib_version.startswith("0.10."):
         return None
     flags = env.get("XLA_FLAGS", "")

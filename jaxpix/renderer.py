@@ -22,6 +22,8 @@ the channel-last form as the reference, ``tests/test_render.py`` holds them equa
 
 from __future__ import annotations
 
+import functools
+
 import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Float
@@ -87,7 +89,6 @@ def quad_coverage(camera: Camera, geom: Float[Array, "8"]) -> Float[Array, "H W"
     ub0, vb = camera.project(x0b, yb, zb)
     ub1, _ = camera.project(x1b, yb, zb)
     rows = jnp.arange(camera.height, dtype=jnp.float32)
-    cols = jnp.arange(camera.width, dtype=jnp.float32)
     vmin, vmax = jnp.minimum(va, vb), jnp.maximum(va, vb)
     lo, hi = jnp.maximum(rows, vmin), jnp.minimum(rows + 1.0, vmax)
     cov_v = jnp.maximum(hi - lo, 0.0)
@@ -96,33 +97,36 @@ def quad_coverage(camera: Camera, geom: Float[Array, "8"]) -> Float[Array, "H W"
     flat = jnp.abs(dv) < 1e-6
     t = jnp.where(flat, 0.5, (vc - va) / jnp.where(flat, 1.0, dv))
     ul, ur = ua0 + t * (ub0 - ua0), ua1 + t * (ub1 - ua1)
-    return _row_spans(cov_v, jnp.minimum(ul, ur), jnp.maximum(ul, ur), cols)
+    return _row_spans(cov_v, jnp.minimum(ul, ur), jnp.maximum(ul, ur), camera.width)
 
 
-@jax.custom_jvp
-def _row_spans(cov_v, left, right, cols):
+@functools.partial(jax.custom_jvp, nondiff_argnums=(3,))
+def _row_spans(cov_v, left, right, width: int):
     """Coverage (H, W) of rows covered ``cov_v`` (H,) between columns ``left`` and ``right``
-    (H,): ``cov_v`` times each pixel's overlap with [left, right].
+    (H,): ``cov_v`` times each of the ``width`` pixels' overlap with [left, right].
 
     Its derivative is written out (a pixel contributes its two edge indicators): with JAX's
-    own, XLA's reverse pass recomputed the row's geometry at every pixel. With the split in
-    ``draw_leader``, a learned loop's gradient 1.21x faster, the oracle's (with the
-    background's change) 2.9x (docs/speed.md)."""
+    own, XLA's reverse pass recomputed the row's geometry at every pixel. This and the split
+    in ``draw_leader``, with the background's change: a learned loop's gradient 1.21x faster,
+    the oracle's 2.9x (docs/speed.md)."""
+    cols = jnp.arange(width, dtype=cov_v.dtype)
     return cov_v[:, None] * _overlap(left[:, None], right[:, None], cols[None, :], cols + 1.0)
 
 
 @_row_spans.defjvp
-def _row_spans_jvp(primals, tangents):
-    cov_v, left, right, cols = primals
-    t_v, t_l, t_r, _ = tangents
+def _row_spans_jvp(width, primals, tangents):
+    cov_v, left, right = primals
+    t_v, t_l, t_r = tangents
+    cols = jnp.arange(width, dtype=cov_v.dtype)
     lo, hi = cols[None, :], cols[None, :] + 1.0
     a, b = left[:, None], right[:, None]
     ov = jnp.minimum(b, hi) - jnp.maximum(a, lo)
     span = jnp.maximum(ov, 0.0)
     inside = (ov > 0).astype(span.dtype)
-    # d span = [span > 0] ([right < hi] d right - [left > lo] d left)
-    d_r = inside * (b < hi).astype(span.dtype)
-    d_l = inside * (a > lo).astype(span.dtype)
+    # d span = [span > 0] ([right <= hi] d right - [left >= lo] d left): an edge on a pixel
+    # boundary moves the pixel it closes, so a row's total moves with its edges there too
+    d_r = inside * (b <= hi).astype(span.dtype)
+    d_l = inside * (a >= lo).astype(span.dtype)
     out = cov_v[:, None] * span
     t_out = t_v[:, None] * span + cov_v[:, None] * (d_r * t_r[:, None] - d_l * t_l[:, None])
     return out, t_out

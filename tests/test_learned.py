@@ -106,9 +106,11 @@ def test_shipped_checkpoint_loads_and_synthesizes():
         assert r["l1"] < 0.9 * r["copy_l1"] and r["psnr_db"] > r["copy_psnr_db"] + 1.5, r
 
 
+@pytest.mark.skipif(jax.default_backend() != "cpu", reason="counts XLA CPU convolution ops")
 def test_learned_reference_runs_the_encoder_once():
     # ybar = I_Syn(sbar, y) and y0 = I_Syn(s0, y) read the same frame and differ only after
-    # the bottleneck, where the spacing joins: the compiled observation holds one encoder
+    # the bottleneck, where the spacing joins: the compiled reference, and the observation
+    # the loop runs, hold one encoder and two decoders
     synth = _synth(zero_head=False)
     ref = jp.LearnedReference(synth, s0=40.0)
     scene = jp.Scene(CAM, jp.get_street("downtown"), jp.get_leader("red"))
@@ -120,8 +122,9 @@ def test_learned_reference_runs_the_encoder_once():
     one = convolutions(lambda a: synth(a, 10.0), y)
     apart = convolutions(lambda a, b: (synth(a, 10.0), synth(b, 40.0)), y, y)
     both = convolutions(lambda a: ref(scene, a, 10.0, 0.0), y)
+    seen = convolutions(lambda s: ref.observe(scene, s, 10.0, 0.0), 12.0)
     assert one > 0 and apart == 2 * one
-    assert both < apart  # the encoder's convolutions once, the decoder's twice
+    assert one < both < apart and seen == both  # the encoder's convolutions once, not twice
 
 
 def test_learned_generalized_force_derivatives_match_finite_differences():

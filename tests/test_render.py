@@ -88,7 +88,7 @@ def test_row_spans_derivatives_match_autodiff_of_the_plain_form():
     right = left + jnp.asarray(rng.uniform(0, 6, 9), jnp.float32)
     args = (cov_v, left, right)
     tangents = tuple(jnp.asarray(rng.normal(size=9), jnp.float32) for _ in range(3))
-    fast = lambda *a: renderer._row_spans(*a, cols)  # noqa: E731
+    fast = lambda *a: renderer._row_spans(*a, 12)  # noqa: E731
     ref = lambda *a: plain(*a, cols)  # noqa: E731
     np.testing.assert_array_equal(fast(*args), ref(*args))
     np.testing.assert_allclose(jax.jvp(fast, args, tangents)[1], jax.jvp(ref, args, tangents)[1],
@@ -96,6 +96,15 @@ def test_row_spans_derivatives_match_autodiff_of_the_plain_form():
     g = jnp.asarray(rng.normal(size=(9, 12)), jnp.float32)
     for a, b in zip(jax.vjp(fast, *args)[1](g), jax.vjp(ref, *args)[1](g), strict=True):
         np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-5)
+    # edges exactly on pixel boundaries (where max and min tie): a row inside the
+    # image covers right - left columns, so its sum moves by cov_v (d right - d left)
+    edges = (jnp.array([2.0, 3.0, 4.5, 5.0]), jnp.array([7.0, 8.0, 9.0, 5.5]))
+    v = jnp.array([0.5, 1.0, 0.25, 1.0])
+    d_v, d_l, d_r = jnp.array([0.3, -0.2, 0.1, 0.0]), jnp.ones(4) * 0.7, jnp.ones(4) * -1.3
+    row_sum = lambda *a: jnp.sum(renderer._row_spans(*a, 12), axis=1)  # noqa: E731
+    _, d_sum = jax.jvp(row_sum, (v, *edges), (d_v, d_l, d_r))
+    want = d_v * (edges[1] - edges[0]) + v * (d_r - d_l)
+    np.testing.assert_allclose(d_sum, want, rtol=1e-6, atol=1e-6)
 
 
 def test_pulse_matches_brute_force_average():
