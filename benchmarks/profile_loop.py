@@ -8,7 +8,7 @@ a frame goes") cannot see what XLA does once they are fused into one loop.
 ``--gradient`` profiles the reverse-mode gradient of a closed-loop cost (mean squared x1)
 with respect to the gain instead. Run it as the ``jaxpix`` command runs, with its XLA options:
 ``XLA_FLAGS="$(python -c 'import jaxpix.cli as c; print(" ".join(c.XLA_CPU_FLAGS))')"``.
-Times from one trace; on a noisy machine, compare fusions within one run.
+Times from one trace of ``--repeats`` calls; on a noisy machine, compare fusions within one run.
 """
 
 from __future__ import annotations
