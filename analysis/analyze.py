@@ -182,6 +182,14 @@ def _theorem2(curves, cfg: AnalyzeSettings, k: int, dyn):
     theory["x2_domain_m"] = [float(x2.min()), float(x2.max())]
     theory["eps2_all_streets_N"] = epsilon2(curves, cfg.controller)
     theory["eps2_whole_range_N"] = float(np.max(np.abs(u_hat - u_star)))
+    # The plant as simulated limits the force: with the cruise force fed forward it applies
+    # applied(u) = fbar2 - clip(fbar2 - u, -F, F) where the proof has u. That is the same
+    # theorem for the exact law applied(u*): a function of x2 alone, zero at x2 = 0 (fbar2 < F)
+    # and of u*'s sign (clip is monotone), and |applied(u) - applied(u*)| <= |u - u*| (clip
+    # is 1-Lipschitz). Its ε2 ignores the part of the error the actuator never applies.
+    lim_star = np.asarray(dyn.applied(u_star_r), float)
+    eps2_lim = float(np.max(np.abs(np.asarray(dyn.applied(u_hat[region]), float) - lim_star)))
+    theory["actuator_limited"] = theorem2(x2, lim_star, eps2_lim, m2=dyn.m2, alpha2=dyn.alpha2)
     return theory, x2, u_star_r
 
 
@@ -391,6 +399,7 @@ def markdown(r: dict) -> str:
     else:
         lines.append("A5 gave c = 0: Lemma 1 does not apply.")
     t = r["theorem2"]
+    lim = t["actuator_limited"]
     e = r["empirical"]
     fmt = lambda v: "not established" if v is None else f"{v:.3g}"  # noqa: E731
     lines += [
@@ -406,6 +415,11 @@ def markdown(r: dict) -> str:
         f"set of V containing that ball): {fmt(t['ultimate_bound'])} (domain: the swept x2 range "
         f"{t['x2_domain_m'][0]:g} to {t['x2_domain_m'][1]:g} m, where ε2 holds; radius "
         f"{t['domain_radius']:.3g}).",
+        "",
+        f"With the actuator's limit (the force the plant applies, fbar2 - clip(fbar2 - u, "
+        f"±force_max), in place of u and u*, the same theorem): ε2 = {lim['eps2_N']:.4g} N, "
+        f"|x3| floor {lim['x3_floor_mps']:.3g} m/s, radius {fmt(lim['radius'])}, ultimate "
+        f"bound {fmt(lim['ultimate_bound'])}.",
         "",
         f"Empirical: {e['runs']} runs of the learned loop, {e['collisions']} collisions, "
         f"ultimate bound {fmt(e['ultimate_bound'])}.",

@@ -38,7 +38,9 @@ from jaxpix.gains import (
 from jaxpix.layers import Autodiff
 from jaxpix.pretrained import (
     DEFAULT_CHECKPOINT,
+    average_synthesizers,
     checkpoint_info,
+    export_average,
     export_synthesizer,
     load_synthesizer,
 )
@@ -116,7 +118,9 @@ __all__ = [
     "Synthesizer",
     "Autodiff",
     "DEFAULT_CHECKPOINT",
+    "average_synthesizers",
     "checkpoint_info",
+    "export_average",
     "export_synthesizer",
     "load_synthesizer",
     # checkpoints (checksummed)

@@ -547,6 +547,14 @@ def _cmd_export(args) -> int:
     return 0
 
 
+def _cmd_average(args) -> int:
+    from jaxpix.pretrained import export_average
+
+    out = export_average(args.checkpoints, args.output, args.weights)
+    print(f"wrote {out} (the average of {len(args.checkpoints)} checkpoints)")
+    return 0
+
+
 def _cmd_streets(args) -> int:
     from jaxpix.scene import HELDOUT_STREETS, LEADER_COLOURS, STREETS, TRAIN_STREETS
 
@@ -697,6 +705,15 @@ def _add_export(sub) -> None:
     p.set_defaults(run=_cmd_export)
 
 
+def _add_average(sub) -> None:
+    p = sub.add_parser("average", help="average the parameters of synthesizers (a model soup)")
+    p.add_argument("checkpoints", nargs="+", help="synthesizer directories, one architecture")
+    p.add_argument("-o", "--output", required=True, help="directory for the averaged parameters")
+    p.add_argument("--weights", type=float, nargs="+", help="one weight > 0 per checkpoint "
+                   "(default: uniform)")  # fmt: skip
+    p.set_defaults(run=_cmd_average)
+
+
 def _add_tune(sub) -> None:
     from jaxpix.gains import GainKind
     from jaxpix.layers import Autodiff
@@ -747,6 +764,7 @@ _COMMANDS = (
     _add_analyze,
     _add_demo,
     _add_export,
+    _add_average,
     _add_tune,
     _add_bench,
     _add_streets,

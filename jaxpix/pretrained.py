@@ -13,6 +13,7 @@ from pathlib import Path
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from jaxpix.checkpoints import restore_raw, save_checkpoint
 from jaxpix.errors import JaxpixError
@@ -100,3 +101,53 @@ def export_synthesizer(train_dir, out_dir, *, data: dict | None = None) -> Path:
         out_meta["data"] = data
     save_checkpoint(out_dir, step, synth.params, out_meta, max_to_keep=1, replace=True)
     return Path(out_dir)
+
+
+def average_synthesizers(directories, weights=None) -> Synthesizer:
+    """The weight average of trained synthesizers of one architecture (a model soup, or SWA
+    over one run's kept checkpoints): every parameter the ``weights``-weighted mean of the
+    networks' (uniform when None; weights > 0, normalised to sum 1), accumulated in float64.
+    Averaging is only meaningful for networks fine-tuned from a common start, where the loss
+    between them stays low; nothing here checks that."""
+    dirs = [Path(d) for d in directories]
+    if len(dirs) < 2:
+        raise JaxpixError(f"averaging needs at least two checkpoints, got {len(dirs)}")
+    w = np.ones(len(dirs)) if weights is None else np.asarray(weights, float)
+    if w.shape != (len(dirs),) or not np.all(np.isfinite(w) & (w > 0)):
+        raise JaxpixError(
+            f"weights must be {len(dirs)} finite numbers > 0, one per checkpoint; got {weights}"
+        )
+    w = w / w.sum()
+    synths = [load_synthesizer(d) for d in dirs]
+    for d, s in zip(dirs[1:], synths[1:], strict=True):
+        if s.config != synths[0].config:
+            raise JaxpixError(
+                f"{str(d)!r} has network config {s.config}, {str(dirs[0])!r} has "
+                f"{synths[0].config}; average checkpoints of one architecture"
+            )
+
+    def mean(*leaves):
+        acc = sum(wi * np.asarray(a, np.float64) for wi, a in zip(w, leaves, strict=True))
+        return jnp.asarray(acc, leaves[0].dtype)
+
+    params = jax.tree.map(mean, *[s.params for s in synths])
+    return synths[0].replace(params=params)
+
+
+def export_average(directories, out_dir, weights=None) -> Path:
+    """``average_synthesizers(directories, weights)`` written to ``out_dir`` as a params-only
+    checkpoint, its config recording each source (path, step) and weight."""
+    dirs = [Path(d).absolute() for d in directories]
+    out = Path(out_dir).absolute()
+    if out in dirs:
+        raise JaxpixError(f"the output {str(out)!r} is one of the checkpoints averaged; give "
+                          "another directory")  # fmt: skip
+    synth = average_synthesizers(dirs, weights)
+    w = np.ones(len(dirs)) if weights is None else np.asarray(weights, float)
+    _, _, meta = _load(str(dirs[0]))
+    keep = ("size", "width_mult", "name", "grid", "max_width", "flow_deadzone")
+    sources = [{"path": str(d), "step": _load(str(d))[1], "weight": float(wi / w.sum())}
+               for d, wi in zip(dirs, w, strict=True)]  # fmt: skip
+    out_meta = {**{k: meta[k] for k in keep if k in meta}, "kind": "params", "average": sources}
+    save_checkpoint(out, 0, synth.params, out_meta, max_to_keep=1, replace=True)
+    return out

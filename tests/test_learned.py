@@ -293,6 +293,50 @@ def test_cli_synth_and_export(tmp_path, exported, trained, capsys):
     assert "no checkpoint" in capsys.readouterr().err
 
 
+def test_average_is_the_weighted_mean_of_the_parameters(tmp_path, exported, capsys):
+    out, a = exported
+    b = _synth(zero_head=False, seed=1)
+    meta = {"size": 16, "width_mult": 0.25, "name": "tiny", "kind": "params"}
+    save_checkpoint(tmp_path / "b", 3, b.params, meta)
+    avg = jp.average_synthesizers([out, tmp_path / "b"], weights=[1.0, 3.0])
+    leaves = zip(*(jax.tree.leaves(s.params) for s in (a, b, avg)), strict=True)
+    for x, y, m in leaves:  # against numpy's weighted mean, leaf by leaf
+        ref = np.average(np.stack([x, y]).astype(np.float64), axis=0, weights=[1, 3])
+        np.testing.assert_allclose(np.asarray(m), ref, rtol=1e-6, atol=1e-7)
+    pairs = zip(jax.tree.leaves(a.params), jax.tree.leaves(avg.params), strict=True)
+    assert any(not np.allclose(m, x) for x, m in pairs)  # not a copy of the first
+    # averaging a network with itself gives it back; the default weights are uniform
+    same = jp.average_synthesizers([out, out])
+    for x, m in zip(jax.tree.leaves(a.params), jax.tree.leaves(same.params), strict=True):
+        np.testing.assert_allclose(np.asarray(m), np.asarray(x), rtol=1e-6, atol=1e-7)
+    # the command writes a loadable params checkpoint that records its sources and weights
+    dst = tmp_path / "soup"
+    argv = ["average", str(out), str(tmp_path / "b"), "-o", str(dst)]
+    assert cli.main([*argv, "--weights", "1", "3"]) == 0
+    info = jp.checkpoint_info(dst)
+    assert info["kind"] == "params" and [s["weight"] for s in info["average"]] == [0.25, 0.75]
+    assert [s["step"] for s in info["average"]] == [7, 3]
+    img = jax.random.uniform(jax.random.key(3), (16, 16, 3))
+    f = jax.jit(lambda s, x: s(x, 15.0))
+    np.testing.assert_allclose(f(jp.load_synthesizer(dst), img), f(avg, img), atol=1e-6)
+    capsys.readouterr()
+    # bad input: one line, status 2, nothing written
+    other = tmp_path / "wide"
+    wide = jp.Synthesizer.init(jp.SynthConfig(size=16, width_mult=0.5), jax.random.key(0))
+    save_checkpoint(other, 1, wide.params, {"size": 16, "width_mult": 0.5, "kind": "params"})
+    for bad, msg in [
+        (["average", str(out), "-o", str(tmp_path / "x")], "at least two checkpoints"),
+        ([*argv[:3], "-o", str(tmp_path / "x"), "--weights", "1"], "weights must be 2"),
+        ([*argv[:3], "-o", str(tmp_path / "x"), "--weights", "1", "-2"], "weights must be 2"),
+        (["average", str(out), str(other), "-o", str(tmp_path / "x")], "one architecture"),
+        (["average", str(out), str(tmp_path / "b"), "-o", str(out)], "is one of the checkpoints"),
+    ]:
+        assert cli.main(bad) == 2, bad
+        err = capsys.readouterr().err
+        assert msg in err and len(err.strip().splitlines()) == 1, err
+        assert not (tmp_path / "x").exists()
+
+
 @pytest.mark.slow
 def test_analyze_report_has_every_number_and_no_nan(tmp_path, exported):
     import json
@@ -320,6 +364,11 @@ def test_analyze_report_has_every_number_and_no_nan(tmp_path, exported):
     # Theorem 2 is evaluated where ε2 was measured, the swept x2 range, not the whole grid
     lo, hi = saved["theorem2"]["x2_domain_m"]
     assert -6.0 <= lo < 0 < hi <= 4.0 and saved["theorem2"]["domain_radius"] <= 4.0
+    # with the actuator's limit, on the same domain: no larger an ε2
+    lim = saved["theorem2"]["actuator_limited"]
+    assert 0 <= lim["eps2_N"] <= saved["theorem2"]["eps2_N"] + 1e-3
+    assert lim["domain_radius"] == saved["theorem2"]["domain_radius"]
+    assert "With the actuator's limit" in (tmp_path / "a" / "report.md").read_text()
     assert report["comparison"] and (tmp_path / "a" / "report.md").stat().st_size > 500
     # the control-space section: both error images, the metric's numbers for this case
     assert [c["kind"] for c in saved["control"]] == ["plain", "generalized"]

@@ -1,5 +1,6 @@
 """Lemma 1 (Riccati with the kernel condition), Theorem 2's bound, the assumption checks."""
 
+import jax
 import numpy as np
 import pytest
 import scipy.linalg
@@ -67,6 +68,41 @@ def test_theorem2_bound_dominates_the_true_derivative():
     dx2, dx3 = -X3, -(alpha2 / m2) * X3 + u / m2
     vdot = (2 * X2 + w2 * X3 + w4 * us) * dx2 + (w2 * X2 + 2 * w3 * X3) * dx3
     phi, _ = bound_terms((X2[None], X3[None]), us, eps2, m2, alpha2, w3)
+    assert np.all(vdot <= phi[0] + 1e-6 * np.abs(phi[0]).max())
+
+
+def test_theorem2_holds_for_the_actuator_limited_plant():
+    """With feedforward the plant applies ``applied(u)`` = fbar2 - clip(fbar2 - u, ±F) where
+    the proof has u (analyze's "actuator_limited" bound): the follower's force from the
+    plant's own right-hand side matches it, applied(u*) keeps u*'s zero and sign, its ε2 is
+    at most the unlimited one, and Φ built from applied(u*) bounds the limited plant's
+    dV/dt."""
+    dyn = jp.CarFollowing(sbar=10.0, feedforward=True).check()
+    m2, alpha2, fmax = float(dyn.m2), float(dyn.alpha2), float(dyn.force_max)
+    x2 = np.linspace(-20, 20, 401)
+    u_star = 900.0 * x2 + 60.0 * np.sin(x2)  # saturates beyond about 4 m either side
+    rng = np.random.default_rng(1)
+    X2, X3 = rng.choice(x2, 2000), rng.uniform(-10, 10, 2000)
+    us = np.interp(X2, x2, u_star)
+    u = us + rng.uniform(-700.0, 700.0, X2.size)
+    lim, lim_star = np.asarray(dyn.applied(u)), np.asarray(dyn.applied(us))
+    assert np.abs(lim_star).max() <= fmax + float(dyn.fbar2) + 1e-3
+    assert float(np.asarray(dyn.applied(0.0))) == pytest.approx(0.0, abs=1e-3)
+    assert np.all(lim_star * X2 >= -1e-6)  # the sign of u*, so V stays positive definite
+    eps2, eps2_lim = np.abs(u - us).max(), np.abs(lim - lim_star).max()
+    assert eps2_lim <= eps2 + 1e-3
+    far = np.abs(X2) > 6.5  # both forces past the limit, on the same side: no applied error
+    assert far.sum() > 100 and np.abs(lim - lim_star)[far].max() < 1e-3
+    assert np.abs(u - us)[far].max() > 500  # which the unlimited ε2 counts
+    # (dx2, dx3) from the plant's own right-hand side, the leader at cruise (x1 = 0)
+    x = np.stack([np.zeros_like(X2), X2, X3, np.zeros_like(X2)], axis=1).astype(np.float32)
+    rhs = jax.vmap(lambda xi, ui: dyn.vector_field(0.0, xi, ui))(x, u.astype(np.float32))
+    dx2, dx3 = np.asarray(rhs[:, 1], float), np.asarray(rhs[:, 2], float)
+    np.testing.assert_allclose(dx3, -(alpha2 / m2) * X3 + lim / m2, rtol=1e-4, atol=1e-4)
+    w3 = 3.0 * (m2 / alpha2) ** 2
+    w2, w4 = -2 * m2 / alpha2, 2 * w3 / m2
+    vdot = (2 * X2 + w2 * X3 + w4 * lim_star) * dx2 + (w2 * X2 + 2 * w3 * X3) * dx3
+    phi, _ = bound_terms((X2[None], X3[None]), lim_star, eps2_lim, m2, alpha2, w3)
     assert np.all(vdot <= phi[0] + 1e-6 * np.abs(phi[0]).max())
 
 

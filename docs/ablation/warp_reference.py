@@ -16,7 +16,7 @@ import jaxpix as jp
 from jaxpix.analysis import openloop
 from jaxpix.quality import control_curves, control_metrics
 
-SNAPS = (1.0, 0.85, 0.7, 0.5)
+SNAPS = (1.0, 0.85, 0.7, 0.5, 0.4, 0.3, 0.2)
 SPLITS = ("train street, trained position", "held-out street", "held-out street and colour")
 SBARS = (10.0, 15.0, 20.0, 25.0)
 
