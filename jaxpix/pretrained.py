@@ -8,6 +8,7 @@ as an orbax checkpoint. The default one ships inside the package (``jaxpix/asset
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 from pathlib import Path
 
@@ -106,21 +107,26 @@ def export_synthesizer(train_dir, out_dir, *, data: dict | None = None) -> Path:
 def average_synthesizers(directories, weights=None) -> Synthesizer:
     """The weight average of trained synthesizers of one architecture (a model soup, or SWA
     over one run's kept checkpoints): every parameter the ``weights``-weighted mean of the
-    networks' (uniform when None; weights > 0, normalised to sum 1), accumulated in float64.
-    Averaging is only meaningful for networks fine-tuned from a common start, where the loss
-    between them stays low; nothing here checks that."""
+    networks' (uniform when None; weights > 0, normalised to sum 1), accumulated in float64;
+    the network config, its name included, is the first's. Averaging is only meaningful
+    for networks fine-tuned from a common start, where the loss between them stays low;
+    nothing here checks that."""
     dirs = [Path(d) for d in directories]
     if len(dirs) < 2:
         raise JaxpixError(f"averaging needs at least two checkpoints, got {len(dirs)}")
-    w = np.ones(len(dirs)) if weights is None else np.asarray(weights, float)
+    try:
+        w = np.ones(len(dirs)) if weights is None else np.asarray(weights, float)
+    except (TypeError, ValueError):
+        w = np.full(0, np.nan)
     if w.shape != (len(dirs),) or not np.all(np.isfinite(w) & (w > 0)):
         raise JaxpixError(
             f"weights must be {len(dirs)} finite numbers > 0, one per checkpoint; got {weights}"
         )
     w = w / w.sum()
     synths = [load_synthesizer(d) for d in dirs]
+    arch = lambda c: dataclasses.replace(c, name="")  # noqa: E731 (the name is a label)
     for d, s in zip(dirs[1:], synths[1:], strict=True):
-        if s.config != synths[0].config:
+        if arch(s.config) != arch(synths[0].config):
             raise JaxpixError(
                 f"{str(d)!r} has network config {s.config}, {str(dirs[0])!r} has "
                 f"{synths[0].config}; average checkpoints of one architecture"
@@ -142,7 +148,7 @@ def export_average(directories, out_dir, weights=None) -> Path:
     if out in dirs:
         raise JaxpixError(f"the output {str(out)!r} is one of the checkpoints averaged; give "
                           "another directory")  # fmt: skip
-    synth = average_synthesizers(dirs, weights)
+    synth = average_synthesizers(dirs, weights)  # checks the weights
     w = np.ones(len(dirs)) if weights is None else np.asarray(weights, float)
     _, _, meta = _load(str(dirs[0]))
     keep = ("size", "width_mult", "name", "grid", "max_width", "flow_deadzone")

@@ -296,7 +296,7 @@ def test_cli_synth_and_export(tmp_path, exported, trained, capsys):
 def test_average_is_the_weighted_mean_of_the_parameters(tmp_path, exported, capsys):
     out, a = exported
     b = _synth(zero_head=False, seed=1)
-    meta = {"size": 16, "width_mult": 0.25, "name": "tiny", "kind": "params"}
+    meta = {"size": 16, "width_mult": 0.25, "name": "another label", "kind": "params"}
     save_checkpoint(tmp_path / "b", 3, b.params, meta)
     avg = jp.average_synthesizers([out, tmp_path / "b"], weights=[1.0, 3.0])
     leaves = zip(*(jax.tree.leaves(s.params) for s in (a, b, avg)), strict=True)
@@ -320,6 +320,8 @@ def test_average_is_the_weighted_mean_of_the_parameters(tmp_path, exported, caps
     f = jax.jit(lambda s, x: s(x, 15.0))
     np.testing.assert_allclose(f(jp.load_synthesizer(dst), img), f(avg, img), atol=1e-6)
     capsys.readouterr()
+    with pytest.raises(jp.JaxpixError, match="weights must be 2 finite numbers"):
+        jp.average_synthesizers([out, out], weights=["a", "b"])
     # bad input: one line, status 2, nothing written
     other = tmp_path / "wide"
     wide = jp.Synthesizer.init(jp.SynthConfig(size=16, width_mult=0.5), jax.random.key(0))
