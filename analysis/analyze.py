@@ -187,8 +187,11 @@ def _theorem2(curves, cfg: AnalyzeSettings, k: int, dyn):
     # theorem for the exact law applied(u*): a function of x2 alone, zero at x2 = 0 (fbar2 < F)
     # and of u*'s sign (clip is monotone), and |applied(u) - applied(u*)| <= |u - u*| (clip
     # is 1-Lipschitz). Its ε2 ignores the part of the error the actuator never applies.
-    lim_star = np.asarray(dyn.applied(u_star_r), float)
-    eps2_lim = float(np.max(np.abs(np.asarray(dyn.applied(u_hat[region]), float) - lim_star)))
+    assert dyn.feedforward, "Theorem 2's subsystem has the cruise force fed forward"
+    fbar2, fmax = float(dyn.fbar2), float(dyn.force_max)
+    applied = lambda u: fbar2 - np.clip(fbar2 - np.asarray(u, float), -fmax, fmax)  # noqa: E731
+    lim_star = applied(u_star_r)  # CarFollowing.applied, in float64
+    eps2_lim = float(np.max(np.abs(applied(u_hat[region]) - lim_star)))
     theory["actuator_limited"] = theorem2(x2, lim_star, eps2_lim, m2=dyn.m2, alpha2=dyn.alpha2)
     return theory, x2, u_star_r
 
@@ -418,8 +421,9 @@ def markdown(r: dict) -> str:
         "",
         f"With the actuator's limit (the force the plant applies, fbar2 - clip(fbar2 - u, "
         f"±force_max), in place of u and u*, the same theorem): ε2 = {lim['eps2_N']:.4g} N, "
-        f"|x3| floor {lim['x3_floor_mps']:.3g} m/s, radius {fmt(lim['radius'])}, ultimate "
-        f"bound {fmt(lim['ultimate_bound'])}.",
+        f"|x3| floor {lim['x3_floor_mps']:.3g} m/s, radius {fmt(lim['radius'])}"
+        f"{' (the evaluated box corner: at least that)' if lim['radius_at_grid_corner'] else ''}"
+        f", ultimate bound {fmt(lim['ultimate_bound'])}.",
         "",
         f"Empirical: {e['runs']} runs of the learned loop, {e['collisions']} collisions, "
         f"ultimate bound {fmt(e['ultimate_bound'])}.",

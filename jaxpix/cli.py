@@ -709,8 +709,8 @@ def _add_average(sub) -> None:
     p = sub.add_parser("average", help="average the parameters of synthesizers (a model soup)")
     p.add_argument("checkpoints", nargs="+", help="synthesizer directories, one architecture")
     p.add_argument("-o", "--output", required=True, help="directory for the averaged parameters")
-    p.add_argument("--weights", type=float, nargs="+", help="one weight > 0 per checkpoint "
-                   "(default: uniform)")  # fmt: skip
+    p.add_argument("--weights", type=_Number(0.0, 1e6, open_lo=True), nargs="+",
+                   help="one weight in (0, 1e6] per checkpoint (default: uniform)")  # fmt: skip
     p.set_defaults(run=_cmd_average)
 
 

@@ -114,15 +114,7 @@ def average_synthesizers(directories, weights=None) -> Synthesizer:
     dirs = [Path(d) for d in directories]
     if len(dirs) < 2:
         raise JaxpixError(f"averaging needs at least two checkpoints, got {len(dirs)}")
-    try:
-        w = np.ones(len(dirs)) if weights is None else np.asarray(weights, float)
-    except (TypeError, ValueError):
-        w = np.full(0, np.nan)
-    if w.shape != (len(dirs),) or not np.all(np.isfinite(w) & (w > 0)):
-        raise JaxpixError(
-            f"weights must be {len(dirs)} finite numbers > 0, one per checkpoint; got {weights}"
-        )
-    w = w / w.sum()
+    w = _weights(len(dirs), weights)
     synths = [load_synthesizer(d) for d in dirs]
     arch = lambda c: dataclasses.replace(c, name="")  # noqa: E731 (the name is a label)
     for d, s in zip(dirs[1:], synths[1:], strict=True):
@@ -140,20 +132,39 @@ def average_synthesizers(directories, weights=None) -> Synthesizer:
     return synths[0].replace(params=params)
 
 
+def _weights(n: int, weights) -> np.ndarray:
+    """``weights`` (or uniform) normalised to sum 1; a one-line error unless n finite > 0."""
+    try:
+        w = np.ones(n) if weights is None else np.asarray(weights, float)
+    except (TypeError, ValueError):
+        w = np.full(0, np.nan)
+    if w.shape != (n,) or not np.all(np.isfinite(w) & (w > 0)):
+        raise JaxpixError(f"weights must be {n} finite numbers > 0, one per checkpoint; got "
+                          f"{weights}")  # fmt: skip
+    w = w / w.max()  # no overflow in the sum
+    return w / w.sum()
+
+
 def export_average(directories, out_dir, weights=None) -> Path:
     """``average_synthesizers(directories, weights)`` written to ``out_dir`` as a params-only
-    checkpoint, its config recording each source (path, step) and weight."""
-    dirs = [Path(d).absolute() for d in directories]
-    out = Path(out_dir).absolute()
+    checkpoint (an export there is replaced, as by ``export_synthesizer``), its config
+    recording each source (path, step) and weight, and the sources' training stream where
+    they share one (what the analyses read the trained s̄ range from)."""
+    dirs = [Path(d).resolve() for d in directories]
+    out = Path(out_dir).resolve()  # resolved: a path through .. or a link is still the same
     if out in dirs:
         raise JaxpixError(f"the output {str(out)!r} is one of the checkpoints averaged; give "
                           "another directory")  # fmt: skip
-    synth = average_synthesizers(dirs, weights)  # checks the weights
-    w = np.ones(len(dirs)) if weights is None else np.asarray(weights, float)
-    _, _, meta = _load(str(dirs[0]))
+    synth = average_synthesizers(dirs, weights)  # checks the weights and the architectures
+    w = _weights(len(dirs), weights)
+    loaded = [_load(str(d)) for d in dirs]
+    meta = loaded[0][2]
     keep = ("size", "width_mult", "name", "grid", "max_width", "flow_deadzone")
-    sources = [{"path": str(d), "step": _load(str(d))[1], "weight": float(wi / w.sum())}
-               for d, wi in zip(dirs, w, strict=True)]  # fmt: skip
+    sources = [{"path": str(d), "step": step, "weight": float(wi)}
+               for d, (_, step, _), wi in zip(dirs, loaded, w, strict=True)]  # fmt: skip
     out_meta = {**{k: meta[k] for k in keep if k in meta}, "kind": "params", "average": sources}
+    streams = [m.get("stream") for _, _, m in loaded]
+    if streams[0] is not None and all(st == streams[0] for st in streams):
+        out_meta["stream"] = streams[0]
     save_checkpoint(out, 0, synth.params, out_meta, max_to_keep=1, replace=True)
     return out

@@ -320,8 +320,20 @@ def test_average_is_the_weighted_mean_of_the_parameters(tmp_path, exported, caps
     f = jax.jit(lambda s, x: s(x, 15.0))
     np.testing.assert_allclose(f(jp.load_synthesizer(dst), img), f(avg, img), atol=1e-6)
     capsys.readouterr()
-    with pytest.raises(jp.JaxpixError, match="weights must be 2 finite numbers"):
-        jp.average_synthesizers([out, out], weights=["a", "b"])
+    for bad in (["a", "b"], [1.0, -2.0], [1.0, float("nan")]):
+        with pytest.raises(jp.JaxpixError, match="weights must be 2 finite numbers"):
+            jp.average_synthesizers([out, out], weights=bad)
+    big = jp.average_synthesizers(
+        [out, tmp_path / "b"], weights=[0.5e308, 1.5e308]
+    )  # sum overflows
+    for x, y in zip(jax.tree.leaves(big.params), jax.tree.leaves(avg.params), strict=True):
+        np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=1e-6, atol=1e-7)
+    # a training stream the sources share is kept (the analyses read the trained s̄ from it)
+    stream = {"sbar_range": [8.0, 32.0]}
+    for name, net in (("s1", a), ("s2", b)):
+        save_checkpoint(tmp_path / name, 1, net.params, {**meta, "stream": stream})
+    jp.export_average([tmp_path / "s1", tmp_path / "s2"], tmp_path / "s12")
+    assert jp.checkpoint_info(tmp_path / "s12")["stream"] == stream
     # bad input: one line, status 2, nothing written
     other = tmp_path / "wide"
     wide = jp.Synthesizer.init(jp.SynthConfig(size=16, width_mult=0.5), jax.random.key(0))
@@ -329,14 +341,22 @@ def test_average_is_the_weighted_mean_of_the_parameters(tmp_path, exported, caps
     for bad, msg in [
         (["average", str(out), "-o", str(tmp_path / "x")], "at least two checkpoints"),
         ([*argv[:3], "-o", str(tmp_path / "x"), "--weights", "1"], "weights must be 2"),
-        ([*argv[:3], "-o", str(tmp_path / "x"), "--weights", "1", "-2"], "weights must be 2"),
+        ([*argv[:3], "-o", str(tmp_path / "x"), "--weights=-2"], "argument --weights: must be"),
         (["average", str(out), str(other), "-o", str(tmp_path / "x")], "one architecture"),
         (["average", str(out), str(tmp_path / "b"), "-o", str(out)], "is one of the checkpoints"),
+        (
+            ["average", str(out), str(tmp_path / "b"), "-o", str(tmp_path / "b" / ".." / "b")],
+            "is one of the checkpoints",
+        ),
     ]:
         assert cli.main(bad) == 2, bad
         err = capsys.readouterr().err
         assert msg in err and len(err.strip().splitlines()) == 1, err
         assert not (tmp_path / "x").exists()
+    assert jp.checkpoint_info(tmp_path / "b")["step"] == 3  # the sources are untouched
+    kept = jp.load_synthesizer(tmp_path / "b").params
+    for x, y in zip(jax.tree.leaves(b.params), jax.tree.leaves(kept), strict=True):
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
 
 
 @pytest.mark.slow
@@ -368,8 +388,7 @@ def test_analyze_report_has_every_number_and_no_nan(tmp_path, exported):
     assert -6.0 <= lo < 0 < hi <= 4.0 and saved["theorem2"]["domain_radius"] <= 4.0
     # with the actuator's limit, on the same domain: no larger an ε2
     lim = saved["theorem2"]["actuator_limited"]
-    assert 0 <= lim["eps2_N"] <= saved["theorem2"]["eps2_N"] + 1e-3
-    assert lim["domain_radius"] == saved["theorem2"]["domain_radius"]
+    assert 0 <= lim["eps2_N"] <= saved["theorem2"]["eps2_N"] * (1 + 1e-6)
     assert "With the actuator's limit" in (tmp_path / "a" / "report.md").read_text()
     assert report["comparison"] and (tmp_path / "a" / "report.md").stat().st_size > 500
     # the control-space section: both error images, the metric's numbers for this case

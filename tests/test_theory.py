@@ -80,12 +80,15 @@ def test_theorem2_holds_for_the_actuator_limited_plant():
     dyn = jp.CarFollowing(sbar=10.0, feedforward=True).check()
     m2, alpha2, fmax = float(dyn.m2), float(dyn.alpha2), float(dyn.force_max)
     x2 = np.linspace(-20, 20, 401)
-    u_star = 900.0 * x2 + 60.0 * np.sin(x2)  # saturates beyond about 4 m either side
+    # past the applicable range [fbar2 - F, fbar2 + F] below about -3.6 m and above +5.3 m
+    u_star = 900.0 * x2 + 60.0 * np.sin(x2)
     rng = np.random.default_rng(1)
     X2, X3 = rng.choice(x2, 2000), rng.uniform(-10, 10, 2000)
     us = np.interp(X2, x2, u_star)
     u = us + rng.uniform(-700.0, 700.0, X2.size)
     lim, lim_star = np.asarray(dyn.applied(u)), np.asarray(dyn.applied(us))
+    fbar2 = float(dyn.fbar2)  # the plant's limit, written out (analyze's float64 form)
+    np.testing.assert_allclose(lim, fbar2 - np.clip(fbar2 - u, -fmax, fmax), atol=2e-3)
     assert np.abs(lim_star).max() <= fmax + float(dyn.fbar2) + 1e-3
     assert float(np.asarray(dyn.applied(0.0))) == pytest.approx(0.0, abs=1e-3)
     assert np.all(lim_star * X2 >= -1e-6)  # the sign of u*, so V stays positive definite
