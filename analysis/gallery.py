@@ -11,6 +11,7 @@ import numpy as np
 from tqdm.auto import tqdm
 
 import jaxpix as jp
+from jaxpix.camera import MAX_SIDE
 from jaxpix.errors import check_range
 from jaxpix.files import atomic_write, write_json
 from jaxpix.images import contact_sheet
@@ -32,9 +33,16 @@ def gallery(
     """Render ``streets`` x ``colours`` x ``spacings`` and write ``gallery.png`` (rows: streets,
     marked train / held-out; columns: a group of spacings per colour) and ``gallery.json``.
     Each street is one vmapped render of all its colours and spacings."""
+    camera = jp.Camera(width=width, height=height).check()
+    # the tiles alone, before labels: the render's own cap on a PNG's side
+    wide, tall = width * len(colours) * len(spacings), height * len(streets)
+    if max(wide, tall) > 2 * MAX_SIDE:
+        raise jp.JaxpixError(
+            f"the gallery would be {wide}x{tall} px, over {2 * MAX_SIDE} a side; give fewer "
+            "colours, spacings or streets, or smaller images"
+        )
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    camera = jp.Camera(width=width, height=height).check()
     leaders = [jp.get_leader(c) for c in colours]
     for leader in leaders:
         if leader is None:

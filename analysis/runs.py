@@ -23,8 +23,12 @@ from jaxpix.files import (
     write_json,
     write_text,
 )
-from jaxpix.reference import ReferenceKind, make_reference
+from jaxpix.reference import ReferenceKind, check_reference_options, make_reference
 from jaxpix.stability import summary_dict
+
+# Frames per run the workflows accept: 2000 s at 100 fps. Above it a run is hours of rendering
+# that a mistyped --duration or --fps starts without asking.
+MAX_FRAMES = 200_000
 
 
 @dataclasses.dataclass(frozen=True)
@@ -54,6 +58,14 @@ class LoopSettings:
         for name, cls in (("mode", jp.Mode), ("background", jp.CameraMotion),
                           ("controller", jp.ErrorKind), ("reference", ReferenceKind)):  # fmt: skip
             object.__setattr__(self, name, as_enum(cls, getattr(self, name), name))
+        check_reference_options(self.reference, self.checkpoint)
+        frames = self.duration * self.fps
+        if frames > MAX_FRAMES:
+            raise jp.JaxpixError(
+                f"duration {self.duration:g} s at {self.fps:g} fps is {frames:.0f} frames, over "
+                f"the {MAX_FRAMES} a run of the workflows may have; lower the duration or the "
+                "frame rate (or call jaxpix.simulate)"
+            )
 
     def build(self):
         """``(scene, dynamics, controller, config)``, checked (one-line errors)."""

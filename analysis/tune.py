@@ -21,9 +21,9 @@ import jaxpix as jp
 from jaxpix.checkpoints import latest_step
 from jaxpix.dynamics import parse_profile
 from jaxpix.errors import as_enum
-from jaxpix.files import figure, json_ready, save_figure, write_json
+from jaxpix.files import check_output_dir, figure, json_ready, save_figure, write_json
 from jaxpix.gains import ScalarGain, initial_gain, save_gain
-from jaxpix.reference import ReferenceKind, make_reference
+from jaxpix.reference import ReferenceKind, check_reference_options, make_reference
 from jaxpix.tuning import CostConfig, TuneOptions, autodiff_for, evaluate, make_episodes, tune
 
 HELDOUT_COLOURS = ("white", "black", "green")
@@ -54,6 +54,12 @@ class TuneSettings:
         # bad steps, lr or autodiff fail here, before any output
         opts = TuneOptions(steps=self.steps, lr=self.lr, autodiff=self.autodiff)
         object.__setattr__(self, "autodiff", opts.autodiff)
+        check_reference_options(self.reference, self.checkpoint)
+        if self.size is not None and self.reference is ReferenceKind.LEARNED:
+            raise jp.JaxpixError(
+                f"size {self.size} is for the oracle reference; the learned one sees images of "
+                "its synthesizer's size: drop --size, or tune with --reference oracle"
+            )
 
     def dynamics(self) -> jp.CarFollowing:
         profile = parse_profile(self.leader_profile)
@@ -78,7 +84,7 @@ def _setup(cfg: TuneSettings):
 
 def run_tune(out_dir, settings: TuneSettings | None = None, progress: bool = True) -> dict:
     cfg = settings or TuneSettings()
-    out = Path(out_dir)
+    out = check_output_dir(out_dir)
     t0 = time.perf_counter()
     camera, ref, train, val, test, sim, dyn = _setup(cfg)  # a bad checkpoint fails before output
     out.mkdir(parents=True, exist_ok=True)

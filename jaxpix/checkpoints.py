@@ -26,7 +26,7 @@ import numpy as np
 import orbax.checkpoint as ocp
 
 from jaxpix.errors import JaxpixError
-from jaxpix.files import write_json
+from jaxpix.files import check_output_dir, write_json
 
 CHECKSUMS = "jaxpix-checksums.json"
 _FORMAT = 1
@@ -75,6 +75,7 @@ def save_checkpoint(
     the new save supersedes every step at ``step`` or later (a rerun, a resumed tuning run
     that found its best again or earlier): they are moved aside, and removed once the new
     step is sealed. Without it, saving over a sealed step is refused."""
+    check_output_dir(directory)  # before orbax, whose error for a file is a logged traceback
     bad, total = _non_finite(state)
     if bad:
         raise JaxpixError(
@@ -177,14 +178,23 @@ def is_sealed(directory, step: int) -> bool:
     return (_step_dir(directory, step) / CHECKSUMS).is_file()
 
 
-def verify_checkpoint(directory, step: int | None = None) -> int:
+def verify_checkpoint(
+    directory,
+    step: int | None = None,
+    missing: str = "train one first or give the right directory",
+) -> int:
     """Check every file of step ``step`` (default: the newest) against its checksums; return
-    the step, or raise a one-line ``JaxpixError`` naming the missing or damaged file."""
+    the step, or raise a one-line ``JaxpixError`` naming the missing or damaged file
+    (``missing``: the fix named where there is no checkpoint at all)."""
     step = latest_step(directory) if step is None else int(step)
     if step is None:
-        raise JaxpixError(
-            f"no checkpoint in {str(directory)!r}; train one first or give the right directory"
-        )
+        d = Path(directory)
+        if d.name.isdigit() and latest_step(d.parent) is not None:  # a step's own directory
+            raise JaxpixError(
+                f"{str(directory)!r} is one step of the checkpoint in {str(d.parent)!r}; give "
+                "that directory"
+            )
+        raise JaxpixError(f"no checkpoint in {str(directory)!r}; {missing}")
     step_dir = _step_dir(directory, step)
     sums = step_dir / CHECKSUMS
     fallback = f"restore it from a good copy, or delete {str(step_dir)!r} to use an older step"
@@ -308,10 +318,13 @@ def restore_checkpoint(
     return out["state"], step, saved_config
 
 
-def restore_raw(directory) -> tuple[object, int, dict]:
+def restore_raw(
+    directory, missing: str = "train one first or give the right directory"
+) -> tuple[object, int, dict]:
     """Restore ``(state, step, saved_config)`` from the newest step in ``directory`` as saved
-    (nested dicts of arrays), without a target structure, after verifying its checksums."""
-    step = verify_checkpoint(directory)
+    (nested dicts of arrays), without a target structure, after verifying its checksums
+    (``missing``: as for ``verify_checkpoint``)."""
+    step = verify_checkpoint(directory, missing=missing)
     try:
         with _manager(directory, create=False) as mngr:
             out = mngr.restore(

@@ -189,7 +189,7 @@ def _check_png_side(side: int) -> None:
 def _cmd_render(args) -> int:
     import jax
 
-    from jaxpix.files import check_output_file, write_json
+    from jaxpix.files import check_distinct_outputs, check_output_file, write_json
     from jaxpix.images import save_png
     from jaxpix.renderer import render
     from jaxpix.scene import get_leader, get_street
@@ -197,10 +197,14 @@ def _cmd_render(args) -> int:
     check_output_file(args.output)
     if args.json:
         check_output_file(args.json)
+    check_distinct_outputs(args.output, args.json)
     _check_png_side(max(args.width, args.height) * args.scale)
     camera = _camera(args)
     street = get_street(args.street)
     leader = None if args.spacing is None else get_leader(args.leader)
+    if args.spacing is not None and leader is None:
+        raise JaxpixError("--spacing places the leading car, and --leader none draws none; drop "
+                          "--spacing for the empty street, or name a colour")  # fmt: skip
     if leader is not None:
         leader.check()
     image = jax.jit(render)(camera, street, leader, args.spacing, args.position)
@@ -461,7 +465,7 @@ def _cmd_synth(args) -> int:
     import numpy as np
 
     from jaxpix.camera import Camera
-    from jaxpix.files import atomic_write, check_output_file
+    from jaxpix.files import atomic_write, check_distinct_outputs, check_output_file
     from jaxpix.images import contact_sheet, psnr, save_png
     from jaxpix.pretrained import load_synthesizer
     from jaxpix.renderer import draw_leader, render_background
@@ -470,6 +474,7 @@ def _cmd_synth(args) -> int:
     for path in (args.output, args.sheet):
         if path:
             check_output_file(path)
+    check_distinct_outputs(args.output, args.sheet)
     synth = load_synthesizer(args.checkpoint)
     size = synth.config.size
     _check_png_side(size * args.scale * 4)  # the sheet is four views wide
@@ -804,10 +809,14 @@ def _run(args) -> int:
         return args.run(args)
 
 
+class _Terminated(SystemExit):
+    """SIGTERM's exit: raised in the main thread, it unwinds the command like any failure."""
+
+
 def _terminate(signum, frame):
     # SIGTERM (kill, timeout, a cluster's scheduler) ends the run through SystemExit, so a
     # staged output directory is removed like after any other failure
-    raise SystemExit(128 + signum)
+    raise _Terminated(128 + signum)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -883,7 +892,16 @@ def entry() -> None:
     flags = command_xla_flags(os.environ, jaxlib.__version__)
     if flags is not None:
         os.environ["XLA_FLAGS"] = flags
-    sys.exit(main())
+    try:
+        code = main()
+    except _Terminated as e:
+        # the command has unwound (its staged output removed); an XLA computation already
+        # dispatched would keep the interpreter's shutdown waiting for it, minutes of CPU
+        # after the kill, so the process ends here
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(e.code)
+    sys.exit(code)
 
 
 if __name__ == "__main__":

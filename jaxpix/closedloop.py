@@ -83,6 +83,11 @@ class SimConfig:
             raise JaxpixError(f"frame rate must be > 0 frames per second, got {self.fps!r}")
         if not (self.duration > 0 and math.isfinite(self.duration)):
             raise JaxpixError(f"duration must be > 0 seconds, got {self.duration!r}")
+        if self.duration * self.fps < 0.5:  # would round to no frame
+            raise JaxpixError(
+                f"duration {self.duration:g} s at {self.fps:g} fps is less than one frame; give "
+                f"a duration of at least one frame interval ({1 / self.fps:g} s) or a higher fps"
+            )
         if not self.s_min > 0:
             raise JaxpixError(f"s_min must be > 0 metres, got {self.s_min!r}")
         # a whole number: the frame interval is split into that many equal steps
@@ -94,7 +99,7 @@ class SimConfig:
 
     @property
     def n_frames(self) -> int:
-        return max(1, int(round(self.duration * self.fps)))
+        return max(1, int(round(self.duration * self.fps)))  # >= 0.5 frames: checked
 
     @property
     def dt(self) -> float:

@@ -51,6 +51,12 @@ class DataConfig:
         if min(self.sbars) <= 0:
             raise JaxpixError(f"sbars must be > 0 metres, got {self.sbars}")
 
+    def n_tuples(self) -> int:
+        """The number of (observation, reference) tuples ``make_dataset`` renders for this
+        config (streets x colours x positions x s̄ x spacings), without rendering them."""
+        return (len(self.streets) * len(self.colours) * len(self.all_positions())
+                * len(self.sbars) * len(self.spacings()))  # fmt: skip
+
     def spacings(self) -> np.ndarray:
         n = int(np.floor((self.s_last - self.s_first) / self.s_step + 1e-9)) + 1
         return self.s_first + self.s_step * np.arange(n)

@@ -37,6 +37,31 @@ def check_output_file(path: str | os.PathLike) -> Path:
     return path
 
 
+def check_output_dir(path: str | os.PathLike) -> Path:
+    """``path`` as a directory jaxpix may write into: a directory, or nothing yet (not a file).
+    Checked before a command's work starts, so a bad ``-o`` costs seconds, not a run."""
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise JaxpixError(f"output {str(path)!r} is a file, not a directory; give a directory")
+    return path
+
+
+def check_distinct_outputs(*paths) -> None:
+    """Refuse two outputs of one command at the same path (the second would replace the
+    first)."""
+    seen = {}
+    for p in paths:
+        if p is None or p == "":
+            continue
+        key = Path(p).absolute().resolve()
+        if key in seen:
+            raise JaxpixError(
+                f"outputs {str(seen[key])!r} and {str(p)!r} are the same file; give each its "
+                "own path"
+            )
+        seen[key] = p
+
+
 def atomic_write(path: str | os.PathLike, write) -> Path:
     """Call ``write(tmp_path)`` then rename onto ``path``: readers never see a partial file.
     Errors name ``path``, never the temporary file."""
@@ -66,9 +91,8 @@ def staged_directory(path: str | os.PathLike):
     replaces its namesake (files the run did not write stay) while an exclusive lock on
     ``path`` is held, so concurrent runs into one directory leave one run's whole set, never
     a mix of two. A subdirectory the run writes replaces its namesake whole."""
-    given, path = str(path), Path(path).absolute()
-    if path.exists() and not path.is_dir():
-        raise JaxpixError(f"output {given!r} is a file, not a directory; give a directory")
+    given = str(path)
+    path = check_output_dir(path).absolute()
     made = [p for p in (path.parent, *path.parent.parents) if not p.exists()]
     try:
         path.parent.mkdir(parents=True, exist_ok=True)

@@ -21,6 +21,7 @@ from __future__ import annotations
 import abc
 import dataclasses
 import enum
+from pathlib import Path
 from typing import ClassVar
 
 import jax.numpy as jnp
@@ -158,9 +159,14 @@ def save_gain(directory, gain, camera: Camera, step: int = 0, extra: dict | None
 
 def load_gain(directory, camera: Camera):
     """The gain stored in ``directory``; its image size must equal the camera's."""
-    from jaxpix.checkpoints import restore_raw
+    from jaxpix.checkpoints import latest_step, restore_raw
 
-    state, _, meta = restore_raw(directory)
+    nested = Path(directory) / "gain"
+    if latest_step(nested) is not None:  # a tuning run's directory, not its gain's
+        missing = f"give {str(nested)!r}, where `jaxpix tune` keeps it"
+    else:
+        missing = "tune one with `jaxpix tune -o DIR` and give DIR/gain"
+    state, _, meta = restore_raw(directory, missing=missing)
     if meta.get("kind") != "gain":
         raise JaxpixError(f"{str(directory)!r} holds no gain (written by `jaxpix tune`)")
     if (meta["width"], meta["height"]) != (camera.width, camera.height):

@@ -18,6 +18,7 @@ import numpy as np
 
 from jaxpix.checkpoints import restore_raw, save_checkpoint
 from jaxpix.errors import JaxpixError
+from jaxpix.files import check_output_dir
 from jaxpix.synthesizer import FlowNet, SamplerGrid, SynthConfig, Synthesizer
 
 DEFAULT_CHECKPOINT = Path(__file__).parent / "assets" / "synth-default"
@@ -96,6 +97,10 @@ def export_synthesizer(train_dir, out_dir, *, data: dict | None = None) -> Path:
     """Write the parameters of the newest checkpoint in ``train_dir`` (with its config and,
     optionally, a description of its training data) to ``out_dir`` as a params-only
     checkpoint."""
+    if Path(out_dir).resolve() == Path(train_dir).resolve():
+        raise JaxpixError(f"the output {str(out_dir)!r} is the checkpoint exported; give another "
+                          "directory")  # fmt: skip
+    check_output_dir(out_dir)
     synth, step, meta = _load(str(Path(train_dir).absolute()))
     out_meta = {**meta, "kind": "params", "trained_steps": step}
     if data is not None:
@@ -114,6 +119,14 @@ def average_synthesizers(directories, weights=None) -> Synthesizer:
     dirs = [Path(d) for d in directories]
     if len(dirs) < 2:
         raise JaxpixError(f"averaging needs at least two checkpoints, got {len(dirs)}")
+    seen = {}
+    for d in dirs:
+        if d.resolve() in seen:
+            raise JaxpixError(
+                f"{str(d)!r} and {str(seen[d.resolve()])!r} are the same checkpoint; give each "
+                "once, and weigh one more with weights (--weights)"
+            )
+        seen[d.resolve()] = d
     w = _weights(len(dirs), weights)
     synths = [load_synthesizer(d) for d in dirs]
     arch = lambda c: dataclasses.replace(c, name="")  # noqa: E731 (the name is a label)
@@ -155,6 +168,7 @@ def export_average(directories, out_dir, weights=None) -> Path:
     if out in dirs:
         raise JaxpixError(f"the output {str(out)!r} is one of the checkpoints averaged; give "
                           "another directory")  # fmt: skip
+    check_output_dir(out_dir)
     synth = average_synthesizers(dirs, weights)  # checks the weights and the architectures
     w = _weights(len(dirs), weights)
     loaded = [_load(str(d)) for d in dirs]

@@ -16,7 +16,7 @@ from flax import struct
 from jaxtyping import Array, Float
 
 from jaxpix.camera import Camera
-from jaxpix.errors import as_enum, check_finite
+from jaxpix.errors import JaxpixError, as_enum, check_finite
 from jaxpix.layers import Autodiff, materialize
 from jaxpix.renderer import draw_leader, render_background
 from jaxpix.scene import Scene
@@ -121,10 +121,22 @@ class ReferenceKind(enum.StrEnum):
     LEARNED = "learned"
 
 
+def check_reference_options(kind: ReferenceKind | str, checkpoint=None) -> ReferenceKind:
+    """``kind`` as a ``ReferenceKind``; a ``checkpoint`` is refused with the oracle, which
+    reads none (a checkpoint given there would pass unread, however wrong)."""
+    kind = as_enum(ReferenceKind, kind, "reference")
+    if kind is ReferenceKind.ORACLE and checkpoint is not None:
+        raise JaxpixError(
+            f"checkpoint {str(checkpoint)!r} is read only by the learned reference; ask for "
+            "reference 'learned' (--reference learned) or drop the checkpoint"
+        )
+    return kind
+
+
 def make_reference(kind: ReferenceKind | str, checkpoint=None) -> AbstractReference:
     """The reference named ``kind``; ``checkpoint``: the learned one's synthesizer directory
-    (default: the shipped one)."""
-    if as_enum(ReferenceKind, kind, "reference") is ReferenceKind.ORACLE:
+    (default: the shipped one; refused with the oracle)."""
+    if check_reference_options(kind, checkpoint) is ReferenceKind.ORACLE:
         return OracleReference()
     from jaxpix.pretrained import load_synthesizer
 

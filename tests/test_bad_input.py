@@ -139,3 +139,103 @@ def test_an_image_too_large_to_render_is_refused_by_the_api_too():
             jp.Camera(width=side, height=64)
         assert "\n" not in str(info.value)
     assert jp.Camera(width=MAX_SIDE, height=8).width == MAX_SIDE
+
+
+# ---------------------------------------------------------------------------------------------
+# Options that are each in range but wrong together, or outputs of the wrong kind: refused in
+# one line before any work (the data set, a render, a loop), with nothing left behind.
+
+_SPACINGS = ",".join(str(5 + i) for i in range(64))
+MISUSED = [
+    (["export", "ck", "-o", "afile"], "is a file, not a directory"),
+    (["export", "ck", "-o", "ck"], "is the checkpoint exported"),
+    (["average", "ck", "ck", "-o", "soup"], "are the same checkpoint"),
+    (["average", "ck", "ck2", "-o", "afile"], "is a file, not a directory"),
+    (["train", "--config", "tiny", "-o", "afile"], "is a file, not a directory"),
+    (["train", "--config", "tiny", "-o", "ck"], "holds a run with settings"),
+    (["train", "--config", "tiny", "--batch", "4096", "-o", "run"], "larger than the data set"),
+    (["tune", "-o", "afile"], "is a file, not a directory"),
+    (["tune", "--size", "32", "-o", "run"], "is for the oracle reference"),
+    (["tune", "--reference", "oracle", "--checkpoint", "ck", "-o", "run"], "--reference learned"),
+    (["simulate", "--checkpoint", "ck", "-o", "run"], "--reference learned"),
+    (["sweep", "--checkpoint", "ck", "-o", "run"], "--reference learned"),
+    (["simulate", "--duration", "3600", "--fps", "1000", "-o", "run"], "3600000 frames"),
+    (["simulate", "--fps", "0.001", "-o", "run"], "less than one frame"),
+    (["simulate", "--gain-file", "nowhere", "-o", "run"], "jaxpix tune -o DIR"),
+    (["simulate", "--gain-file", "ck/4000", "-o", "run"], "give that directory"),
+    (["simulate", "--gain-file", "tuned", "-o", "run"], "tuned/gain', where `jaxpix tune`"),
+    (["render", "-o", "v.png", "--json", "v.png"], "are the same file"),
+    (["render", "--leader", "none", "--spacing", "10", "-o", "v.png"], "--leader none"),
+    (["synth", "-o", "s.png", "--sheet", "./s.png"], "are the same file"),
+    (["gallery", "--spacings", _SPACINGS, "--width", "200", "-o", "g"], "over 8192 a side"),
+]
+
+
+@pytest.fixture(scope="module")
+def misuse_dir(tmp_path_factory):
+    import shutil
+
+    from jaxpix.pretrained import DEFAULT_CHECKPOINT
+
+    d = tmp_path_factory.mktemp("misuse")
+    (d / "afile").write_text("not a directory\n")
+    for name in ("ck", "ck2"):
+        shutil.copytree(DEFAULT_CHECKPOINT, d / name)
+    import jaxpix as jp
+    from jaxpix.gains import save_gain
+
+    # a tuning run's directory: its gain is in tuned/gain
+    save_gain(d / "tuned" / "gain", jp.ScalarGain(1.0), jp.Camera(width=64, height=64), 0, {})
+    return d
+
+
+@pytest.mark.parametrize("argv, says", MISUSED, ids=[" ".join(a)[:40] for a, _ in MISUSED])
+def test_misused_options_are_refused_before_any_work(argv, says, misuse_dir, monkeypatch):
+    from jaxpix import closedloop, renderer
+    from jaxpix.train import loop
+
+    def no_work(*args, **kwargs):  # reaching the work means the check came too late
+        raise AssertionError(f"jaxpix {' '.join(argv)} started work before refusing")
+
+    monkeypatch.setattr(loop, "make_dataset", no_work)
+    monkeypatch.setattr(closedloop, "_run", no_work)
+    monkeypatch.setattr(renderer, "render_background", no_work)
+    before = sorted(p.name for p in misuse_dir.iterdir())
+    monkeypatch.chdir(misuse_dir)
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
+        rc = cli.main(argv)
+    msg = err.getvalue().strip()
+    assert rc == 2, (argv, msg)
+    assert msg and "\n" not in msg and "Traceback" not in msg, (argv, msg)
+    assert says in msg, (argv, msg)
+    assert sorted(p.name for p in misuse_dir.iterdir()) == before, argv
+    assert (misuse_dir / "afile").read_text() == "not a directory\n"
+
+
+def test_sigterm_ends_the_command_while_its_computation_runs(tmp_path):
+    """``jaxpix`` killed with SIGTERM mid-computation exits at once, its staged output removed
+    (the interpreter's shutdown would otherwise wait minutes for the dispatched XLA work)."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    argv = [sys.executable, "-c", "from jaxpix.cli import entry; entry()", "simulate",
+            "--duration", "2000", "--fps", "100", "-o", str(tmp_path / "run")]  # fmt: skip
+    proc = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    try:
+        deadline = time.monotonic() + 120
+        while not list(tmp_path.glob(".run.partial-*")):  # the stage: the command has begun
+            assert proc.poll() is None and time.monotonic() < deadline, proc.stderr.read()
+            time.sleep(0.2)
+        time.sleep(4.0)  # into the loop's compilation or run, 200,000 frames: many minutes
+        assert proc.poll() is None
+        proc.send_signal(signal.SIGTERM)
+        rc = proc.wait(timeout=20)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert rc == 128 + signal.SIGTERM
+    assert list(tmp_path.iterdir()) == []

@@ -1,6 +1,8 @@
 """A trained synthesizer as a pytree: export and load, the learned reference in the closed
 loop, ``jaxpix synth``, the open-loop quality measures."""
 
+import shutil
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -305,8 +307,12 @@ def test_average_is_the_weighted_mean_of_the_parameters(tmp_path, exported, caps
         np.testing.assert_allclose(np.asarray(m), ref, rtol=1e-6, atol=1e-7)
     pairs = zip(jax.tree.leaves(a.params), jax.tree.leaves(avg.params), strict=True)
     assert any(not np.allclose(m, x) for x, m in pairs)  # not a copy of the first
-    # averaging a network with itself gives it back; the default weights are uniform
-    same = jp.average_synthesizers([out, out])
+    # averaging a network with a copy of itself gives it back; the default weights are
+    # uniform; one directory twice is refused (a weight says that)
+    shutil.copytree(out, tmp_path / "copy")
+    same = jp.average_synthesizers([out, tmp_path / "copy"])
+    with pytest.raises(jp.JaxpixError, match="are the same checkpoint"):
+        jp.average_synthesizers([out, tmp_path / "b", tmp_path / ".." / tmp_path.name / "b"])
     for x, m in zip(jax.tree.leaves(a.params), jax.tree.leaves(same.params), strict=True):
         np.testing.assert_allclose(np.asarray(m), np.asarray(x), rtol=1e-6, atol=1e-7)
     # the command writes a loadable params checkpoint that records its sources and weights
@@ -322,7 +328,7 @@ def test_average_is_the_weighted_mean_of_the_parameters(tmp_path, exported, caps
     capsys.readouterr()
     for bad in (["a", "b"], [1.0, -2.0], [1.0, float("nan")]):
         with pytest.raises(jp.JaxpixError, match="weights must be 2 finite numbers"):
-            jp.average_synthesizers([out, out], weights=bad)
+            jp.average_synthesizers([out, tmp_path / "b"], weights=bad)
     big = jp.average_synthesizers(
         [out, tmp_path / "b"], weights=[0.5e308, 1.5e308]
     )  # sum overflows

@@ -28,6 +28,9 @@ def test_dataset_follows_the_protocol():
     ds = make_dataset(SMALL)
     n_groups, n_spacings = 2 * 2 * 1, 4  # streets x colours x positions; 6, 8, 10, 12 m
     assert len(ds) == n_groups * 2 * n_spacings
+    assert SMALL.n_tuples() == len(ds)  # what train() checks the batch against, unrendered
+    more = dataclasses.replace(SMALL, n_random_positions=2)
+    assert more.n_tuples() == 3 * len(ds)
     assert ds.observations.shape == (n_groups * n_spacings, 16, 16, 3)
     assert ds.references.shape == (n_groups * 2, 16, 16, 3)
     # every tuple's images are the renders they claim to be

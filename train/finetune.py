@@ -34,7 +34,7 @@ from tqdm.auto import tqdm
 from jaxpix.checkpoints import restore_checkpoint, resume_step, save_checkpoint
 from jaxpix.dataset import StreamConfig, sample_views
 from jaxpix.errors import JaxpixError
-from jaxpix.files import atomic_write
+from jaxpix.files import atomic_write, check_output_dir
 from jaxpix.pretrained import (
     DEFAULT_CHECKPOINT,
     checkpoint_info,
@@ -189,7 +189,7 @@ def run_stage(
     steps a ``log.jsonl`` row of the train terms and ``eval_fn(params)``'s terms (held out,
     prefixed ``heldout_``), every ``checkpoint_every`` steps a checkpoint. A non-finite loss
     stops the run with the last good checkpoint kept."""
-    out = Path(out_dir)
+    out = check_output_dir(out_dir)
     start = 0
     if (resume := resume_step(out)) is not None:
         state, start, _ = restore_checkpoint(

@@ -23,7 +23,7 @@ from tqdm.auto import tqdm
 from jaxpix.checkpoints import restore_checkpoint, resume_step, save_checkpoint
 from jaxpix.dataset import DataConfig, make_dataset
 from jaxpix.errors import JaxpixError, as_enum
-from jaxpix.files import atomic_write, json_ready
+from jaxpix.files import atomic_write, check_output_dir, json_ready
 from jaxpix.scene import HELDOUT_STREETS
 from jaxpix.synthesizer import SynthConfig
 from jaxpix.train.trainer import init_state, l1_loss, make_train_step
@@ -101,25 +101,29 @@ def train(
     meta = {"config": config, **cfg.to_meta(), "schedule": schedule, "training": training}
     if data.size != cfg.size:
         raise JaxpixError(f"data size {data.size} does not match the network's {cfg.size}")
-    held = dataclasses.replace(data, streets=HELDOUT_STREETS[: max(1, len(data.streets))])
-    ds, ds_eval = make_dataset(data), make_dataset(held)
-    if len(ds) < batch:
-        raise JaxpixError(f"batch {batch} is larger than the data set ({len(ds)} tuples)")
-    out = Path(out_dir)  # made only once the inputs are known good: a refusal leaves nothing
-    out.mkdir(parents=True, exist_ok=True)
+    if data.n_tuples() < batch:
+        raise JaxpixError(f"batch {batch} is larger than the data set ({data.n_tuples()} tuples)")
+    # the output and a run to resume are checked before the data set is rendered (seconds to
+    # minutes): a wrong -o is refused at once
+    out = check_output_dir(out_dir)
     opt, step_fn, eval_fn = _programs(config, lr, steps if schedule is Schedule.COSINE else None)
-    state = init_state(cfg, opt, jax.random.key(seed))
+    fresh = lambda: init_state(cfg, opt, jax.random.key(seed))  # noqa: E731
     start = 0
-    if (resume := resume_step(out)) is not None:
+    if (resume := resume_step(out)) is None:
+        state = fresh()
+    else:  # restored into the state's shapes: a fresh network's init takes 20 s here
         state, start, _ = restore_checkpoint(
             out,
-            state,
+            jax.eval_shape(fresh),
             meta,
             step=resume,
             holds="a run with settings",
             fix="resume it with the same settings, or train into another directory",
             legacy=("training",),
         )
+    held = dataclasses.replace(data, streets=HELDOUT_STREETS[: max(1, len(data.streets))])
+    ds, ds_eval = make_dataset(data), make_dataset(held)
+    out.mkdir(parents=True, exist_ok=True)  # only once the inputs are known good
     per_epoch = len(ds) // batch
     log = out / "log.jsonl"
     lines = log.read_text().splitlines() if log.exists() else []
