@@ -87,9 +87,10 @@ def run_tune(out_dir, settings: TuneSettings | None = None, progress: bool = Tru
     out = check_output_dir(out_dir)
     t0 = time.perf_counter()
     camera, ref, train, val, test, sim, dyn = _setup(cfg)  # a bad checkpoint fails before output
+    gain0 = initial_gain(cfg.param, camera)
+    autodiff_for(gain0, cfg.autodiff, sim)  # a mode this gain cannot take fails here too
     out.mkdir(parents=True, exist_ok=True)
     cost = CostConfig()
-    gain0 = initial_gain(cfg.param, camera)
     meta = {"reference": cfg.reference, "settings": dataclasses.asdict(cfg)}
     save = lambda g, step: save_gain(out / "gain", g, camera, step, meta)  # noqa: E731
     if latest_step(out / "gain") is None:

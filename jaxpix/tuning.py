@@ -48,6 +48,9 @@ TERMS = ("tracking", "speed", "effort", "collision")
 # tangent per parameter rides along the forward pass, against a backward sweep that
 # recomputes every frame (`jaxpix bench`: the gradient rows, docs/speed.md).
 FORWARD_MAX_PARAMS = 2
+# Forward mode asked for by name is refused above this many parameters: its tangents are
+# vmapped, so a 64 x 64 pixel map would carry 4096 copies of the loop's state and images.
+FORWARD_LIMIT = 64
 
 
 @dataclasses.dataclass(frozen=True)
@@ -151,6 +154,7 @@ def autodiff_for(gain, autodiff: Autodiff | str | None = None, sim: SimConfig | 
     ``autodiff`` itself, or for ``None`` forward mode up to ``FORWARD_MAX_PARAMS`` parameters
     and reverse mode above. The continuous mode's diffrax solve takes reverse mode only."""
     continuous = sim is not None and sim.mode is Mode.CONTINUOUS
+    n = sum(int(np.size(leaf)) for leaf in jax.tree_util.tree_leaves(gain))
     if autodiff is not None:
         mode = as_enum(Autodiff, autodiff, "autodiff mode")
         if mode is Autodiff.FORWARD and continuous:
@@ -158,8 +162,12 @@ def autodiff_for(gain, autodiff: Autodiff | str | None = None, sim: SimConfig | 
                 "forward mode needs the sampled simulation mode (the continuous mode's diffrax "
                 "solve takes reverse mode only); use autodiff='reverse' or mode='sampled'"
             )
+        if mode is Autodiff.FORWARD and n > FORWARD_LIMIT:
+            raise JaxpixError(
+                f"forward mode carries one tangent per parameter, {n} for this gain (at most "
+                f"{FORWARD_LIMIT}); use autodiff='reverse' (--autodiff reverse), or leave it unset"
+            )
         return mode
-    n = sum(int(np.size(leaf)) for leaf in jax.tree_util.tree_leaves(gain))
     return Autodiff.FORWARD if n <= FORWARD_MAX_PARAMS and not continuous else Autodiff.REVERSE
 
 

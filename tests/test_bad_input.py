@@ -156,6 +156,7 @@ MISUSED = [
     (["train", "--config", "tiny", "--batch", "4096", "-o", "run"], "larger than the data set"),
     (["tune", "-o", "afile"], "is a file, not a directory"),
     (["tune", "--size", "32", "-o", "run"], "is for the oracle reference"),
+    (["tune", "--param", "pixelmap", "--autodiff", "forward", "-o", "run"], "one tangent per"),
     (["tune", "--reference", "oracle", "--checkpoint", "ck", "-o", "run"], "--reference learned"),
     (["simulate", "--checkpoint", "ck", "-o", "run"], "--reference learned"),
     (["sweep", "--checkpoint", "ck", "-o", "run"], "--reference learned"),

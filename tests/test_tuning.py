@@ -379,6 +379,13 @@ def test_forward_value_and_grad_equals_value_and_grad_and_modes_by_default():
     assert autodiff_for(gain2, None, cont) is jp.Autodiff.REVERSE
     with pytest.raises(jp.JaxpixError, match="forward mode needs the sampled"):
         autodiff_for(gain2, "forward", cont)
+    # asked for by name, forward mode takes a few dozen parameters, not a pixel map's
+    assert autodiff_for(SmoothGain.constant(), "forward") is jp.Autodiff.FORWARD
+    pixels = initial_gain("pixelmap", CAM)
+    n = sum(leaf.size for leaf in jax.tree.leaves(pixels))
+    assert n > 64
+    with pytest.raises(jp.JaxpixError, match=f"one tangent per parameter, {n} for this gain"):
+        autodiff_for(pixels, "forward")
     from jaxpix.analysis.tune import TuneSettings
 
     with pytest.raises(jp.JaxpixError, match="unknown autodiff mode"):
