@@ -198,6 +198,8 @@ def verify_checkpoint(
     step_dir = _step_dir(directory, step)
     sums = step_dir / CHECKSUMS
     fallback = f"restore it from a good copy, or delete {str(step_dir)!r} to use an older step"
+    if step_dir.is_dir() and not any(step_dir.iterdir()):
+        raise JaxpixError(f"checkpoint step {step} in {str(directory)!r} is empty; {fallback}")
     if not sums.is_file():
         raise JaxpixError(
             f"checkpoint step {step} in {str(directory)!r} has no checksums ({CHECKSUMS}): its "

@@ -820,14 +820,21 @@ def _terminate(signum, frame):
 
 
 def main(argv: list[str] | None = None) -> int:
+    import logging
     import signal
     import threading
 
     main_thread = threading.current_thread() is threading.main_thread()
     previous = signal.signal(signal.SIGTERM, _terminate) if main_thread else None
+    # orbax's warnings (through absl's logger) would add lines to a refusal that already says
+    # what is wrong; its errors stay visible
+    absl = logging.getLogger("absl")
+    level = absl.level
+    absl.setLevel(max(level, logging.ERROR))
     try:
         return _main(argv)
     finally:
+        absl.setLevel(level)
         if main_thread:
             signal.signal(signal.SIGTERM, previous)
 

@@ -165,6 +165,7 @@ MISUSED = [
     (["simulate", "--gain-file", "nowhere", "-o", "run"], "jaxpix tune -o DIR"),
     (["simulate", "--gain-file", "ck/4000", "-o", "run"], "give that directory"),
     (["simulate", "--gain-file", "tuned", "-o", "run"], "tuned/gain', where `jaxpix tune`"),
+    (["synth", "--checkpoint", "ck_newer", "-o", "x.png"], "ck_newer' is empty; restore"),
     (["render", "-o", "v.png", "--json", "v.png"], "are the same file"),
     (["render", "--leader", "none", "--spacing", "10", "-o", "v.png"], "--leader none"),
     (["synth", "-o", "s.png", "--sheet", "./s.png"], "are the same file"),
@@ -180,8 +181,9 @@ def misuse_dir(tmp_path_factory):
 
     d = tmp_path_factory.mktemp("misuse")
     (d / "afile").write_text("not a directory\n")
-    for name in ("ck", "ck2"):
+    for name in ("ck", "ck2", "ck_newer"):
         shutil.copytree(DEFAULT_CHECKPOINT, d / name)
+    (d / "ck_newer" / "5000").mkdir()  # a newer step that a save never filled
     import jaxpix as jp
     from jaxpix.gains import save_gain
 
