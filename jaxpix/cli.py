@@ -461,6 +461,8 @@ def _cmd_train(args) -> int:
 
 
 def _cmd_synth(args) -> int:
+    import warnings
+
     import jax
     import numpy as np
 
@@ -476,6 +478,12 @@ def _cmd_synth(args) -> int:
             check_output_file(path)
     check_distinct_outputs(args.output, args.sheet)
     synth = load_synthesizer(args.checkpoint)
+    from jaxpix.analysis.analyze import trained_sbar_warning
+    from jaxpix.pretrained import checkpoint_info
+
+    warn = trained_sbar_warning(args.sbar, checkpoint_info(args.checkpoint))
+    if warn:
+        warnings.warn(warn + "; the synthesizer extrapolates there", stacklevel=2)
     size = synth.config.size
     _check_png_side(size * args.scale * 4)  # the sheet is four views wide
     camera = Camera(width=size, height=size)

@@ -270,6 +270,10 @@ def test_cli_synth_and_export(tmp_path, exported, trained, capsys):
 
     assert Image.open(view).size == (16, 16) and Image.open(sheet).size[0] > 64
     assert "PSNR" in capsys.readouterr().out
+    # a reference spacing the network was not trained for: drawn, with a one-line warning
+    assert cli.main([*argv[:5], "--sbar", "100", "-o", str(view)]) == 0
+    err = capsys.readouterr().err.strip()
+    assert "100 m is 70 m above the trained range [10, 30] m" in err and "\n" not in err
     assert cli.main([*argv[:3], "--sbar", "-1", "-o", str(view)]) == 2
     assert "argument --sbar: must be a number in (0, 1000]" in capsys.readouterr().err
     assert cli.main(["synth", "--checkpoint", str(tmp_path / "none")]) == 2
