@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 
 import jaxpix as jp
+from jaxpix.analysis.runs import check_frames
 from jaxpix.assumptions import Thresholds, check_assumptions, epsilon2, error_curves
 from jaxpix.errors import JaxpixError, as_enum
 from jaxpix.files import atomic_write, figure, json_ready, save_figure, write_json
@@ -52,6 +53,7 @@ class AnalyzeSettings:
 
     def __post_init__(self):
         object.__setattr__(self, "controller", as_enum(jp.ErrorKind, self.controller, "controller"))
+        check_frames(self.duration, self.fps)
 
 
 def trained_sbar_warning(sbar: float, info: dict) -> str | None:

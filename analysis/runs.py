@@ -31,6 +31,17 @@ from jaxpix.stability import summary_dict
 MAX_FRAMES = 200_000
 
 
+def check_frames(duration: float, fps: float) -> None:
+    """Refuse a run of the workflows longer than ``MAX_FRAMES`` frames (seconds x fps)."""
+    frames = duration * fps
+    if frames > MAX_FRAMES:
+        raise jp.JaxpixError(
+            f"duration {duration:g} s at {fps:g} fps is {frames:.0f} frames, over the "
+            f"{MAX_FRAMES} a run of the workflows may have; lower the duration or the frame "
+            "rate (or call jaxpix.simulate)"
+        )
+
+
 @dataclasses.dataclass(frozen=True)
 class LoopSettings:
     """What a run or a sweep closes the loop over (shared by ``simulate_run`` and
@@ -59,13 +70,7 @@ class LoopSettings:
                           ("controller", jp.ErrorKind), ("reference", ReferenceKind)):  # fmt: skip
             object.__setattr__(self, name, as_enum(cls, getattr(self, name), name))
         check_reference_options(self.reference, self.checkpoint)
-        frames = self.duration * self.fps
-        if frames > MAX_FRAMES:
-            raise jp.JaxpixError(
-                f"duration {self.duration:g} s at {self.fps:g} fps is {frames:.0f} frames, over "
-                f"the {MAX_FRAMES} a run of the workflows may have; lower the duration or the "
-                "frame rate (or call jaxpix.simulate)"
-            )
+        check_frames(self.duration, self.fps)
 
     def build(self):
         """``(scene, dynamics, controller, config)``, checked (one-line errors)."""

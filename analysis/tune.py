@@ -18,6 +18,7 @@ import jax
 import numpy as np
 
 import jaxpix as jp
+from jaxpix.analysis.runs import check_frames
 from jaxpix.checkpoints import latest_step
 from jaxpix.dynamics import parse_profile
 from jaxpix.errors import as_enum
@@ -55,6 +56,7 @@ class TuneSettings:
         opts = TuneOptions(steps=self.steps, lr=self.lr, autodiff=self.autodiff)
         object.__setattr__(self, "autodiff", opts.autodiff)
         check_reference_options(self.reference, self.checkpoint)
+        check_frames(self.duration, self.fps)
         if self.size is not None and self.reference is ReferenceKind.LEARNED:
             raise jp.JaxpixError(
                 f"size {self.size} is for the oracle reference; the learned one sees images of "

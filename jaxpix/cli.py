@@ -913,8 +913,11 @@ def entry() -> None:
         # the command has unwound (its staged output removed); an XLA computation already
         # dispatched would keep the interpreter's shutdown waiting for it, minutes of CPU
         # after the kill, so the process ends here
-        sys.stdout.flush()
-        sys.stderr.flush()
+        for stream in (sys.stdout, sys.stderr):
+            try:
+                stream.flush()
+            except (OSError, ValueError):  # a closed pipe: nothing more to say there
+                pass
         os._exit(e.code)
     sys.exit(code)
 

@@ -162,6 +162,9 @@ MISUSED = [
     (["sweep", "--checkpoint", "ck", "-o", "run"], "--reference learned"),
     (["simulate", "--duration", "3600", "--fps", "1000", "-o", "run"], "3600000 frames"),
     (["simulate", "--fps", "0.001", "-o", "run"], "less than one frame"),
+    (["simulate", "--duration", "1", "--fps", "0.6", "-o", "run"], "less than one frame"),
+    (["tune", "--duration", "3600", "--fps", "1000", "-o", "run"], "3600000 frames"),
+    (["analyze", "--duration", "3600", "--fps", "1000", "-o", "run"], "3600000 frames"),
     (["simulate", "--gain-file", "nowhere", "-o", "run"], "jaxpix tune -o DIR"),
     (["simulate", "--gain-file", "ck/4000", "-o", "run"], "give that directory"),
     (["simulate", "--gain-file", "tuned", "-o", "run"], "tuned/gain', where `jaxpix tune`"),
@@ -203,6 +206,10 @@ def test_misused_options_are_refused_before_any_work(argv, says, misuse_dir, mon
     monkeypatch.setattr(loop, "make_dataset", no_work)
     monkeypatch.setattr(closedloop, "_run", no_work)
     monkeypatch.setattr(renderer, "render_background", no_work)
+    if argv[0] in ("export", "average"):  # refused before a checkpoint is read
+        from jaxpix import pretrained
+
+        monkeypatch.setattr(pretrained, "_load", no_work)
     before = sorted(p.name for p in misuse_dir.iterdir())
     monkeypatch.chdir(misuse_dir)
     err = io.StringIO()

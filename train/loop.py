@@ -26,7 +26,7 @@ from jaxpix.errors import JaxpixError, as_enum
 from jaxpix.files import atomic_write, check_output_dir, json_ready
 from jaxpix.scene import HELDOUT_STREETS
 from jaxpix.synthesizer import SynthConfig
-from jaxpix.train.trainer import init_state, l1_loss, make_train_step
+from jaxpix.train.trainer import fresh_arrays, init_state, l1_loss, make_train_step
 
 CONFIGS = {
     "paper": SynthConfig(size=128, width_mult=1.0, name="paper"),
@@ -121,6 +121,7 @@ def train(
             fix="resume it with the same settings, or train into another directory",
             legacy=("training",),
         )
+        state = fresh_arrays(state)  # restored arrays would make the step compile twice
     held = dataclasses.replace(data, streets=HELDOUT_STREETS[: max(1, len(data.streets))])
     ds, ds_eval = make_dataset(data), make_dataset(held)
     out.mkdir(parents=True, exist_ok=True)  # only once the inputs are known good
