@@ -33,14 +33,16 @@ import diffrax
 import equinox as eqx
 import jax
 import jax.numpy as jnp
+import numpy as np
 from flax import struct
 from jaxtyping import Array, Bool, Float
 
+from jaxpix.camera import Camera
 from jaxpix.control import AbstractController, Observation
 from jaxpix.dynamics import CarFollowing, InitialState, check_initial
 from jaxpix.errors import JaxpixError, as_enum
 from jaxpix.reference import AbstractReference, OracleReference
-from jaxpix.scene import Scene
+from jaxpix.scene import Leader, Scene, Street
 
 
 class Mode(enum.StrEnum):
@@ -55,6 +57,11 @@ class CameraMotion(enum.StrEnum):
 
     MOVING = "moving"
     FROZEN = "frozen"  # the camera stays at its initial position along the street
+
+
+# Frames a run may have (the trajectory alone is 40 bytes a frame; rendering one at 64 x 64
+# takes about a millisecond here): ten million, a day at 100 fps.
+MAX_FRAMES = 10_000_000
 
 
 @dataclasses.dataclass(frozen=True)
@@ -79,6 +86,19 @@ class SimConfig:
     def __post_init__(self):
         object.__setattr__(self, "mode", as_enum(Mode, self.mode, "mode"))
         object.__setattr__(self, "background", as_enum(CameraMotion, self.background, "background"))
+        # Python floats: the config is a static argument (hashable), and a numpy or JAX scalar
+        # or a 1-element array would pass the comparisons below and fail at the jit boundary
+        for name, unit in (("duration", "seconds"), ("fps", "frames per second"),
+                           ("s_min", "metres")):  # fmt: skip
+            value = getattr(self, name)
+            if isinstance(value, bool | str) or np.ndim(value) != 0:
+                raise JaxpixError(f"SimConfig {name} must be one number ({unit}), got {value!r}")
+            try:
+                object.__setattr__(self, name, float(value))
+            except (TypeError, ValueError):
+                raise JaxpixError(
+                    f"SimConfig {name} must be one number ({unit}), got {value!r}"
+                ) from None
         if not (self.fps > 0 and math.isfinite(self.fps)):
             raise JaxpixError(f"frame rate must be > 0 frames per second, got {self.fps!r}")
         if not (self.duration > 0 and math.isfinite(self.duration)):
@@ -88,8 +108,14 @@ class SimConfig:
                 f"duration {self.duration:g} s at {self.fps:g} fps is less than one frame; give "
                 f"a duration of at least one frame interval ({1 / self.fps:g} s) or a higher fps"
             )
-        if not self.s_min > 0:
-            raise JaxpixError(f"s_min must be > 0 metres, got {self.s_min!r}")
+        frames = self.duration * self.fps
+        if frames > MAX_FRAMES:
+            raise JaxpixError(
+                f"duration {self.duration:g} s at {self.fps:g} fps is {frames:.3g} frames, over "
+                f"the {MAX_FRAMES:,} a run may have; split the run or lower the fps"
+            )
+        if not (self.s_min > 0 and math.isfinite(self.s_min)):
+            raise JaxpixError(f"s_min must be > 0 metres and finite, got {self.s_min!r}")
         # a whole number: the frame interval is split into that many equal steps
         if isinstance(self.substeps, bool) or not isinstance(self.substeps, numbers.Integral):
             raise JaxpixError(f"substeps must be a whole number >= 1, got {self.substeps!r}")
@@ -288,6 +314,12 @@ def simulate(
     config = SimConfig() if config is None else config
     solver = default_solver(config.mode) if solver is None else solver
     check_inputs(scene, dynamics, controller, init, config, reference, solver)
+    shapes = {tuple(np.shape(v)) for v in init._values()}
+    if shapes != {()}:
+        raise JaxpixError(
+            f"simulate runs one initial state, got leaves of shapes {sorted(shapes)}; for a "
+            "batch use jaxpix.sweep, or jax.vmap over simulate"
+        )
     # a solver's settings that are not arrays (diffrax.Tsit5(scan_kind="lax")) are static
     leaves, settings = eqx.partition(solver, eqx.is_array)
     return _run(scene, dynamics, controller, init, reference, config, leaves, settings)
@@ -343,6 +375,24 @@ def check_inputs(scene, dynamics, controller, init, config, reference=None, solv
         raise JaxpixError(
             f"{type(controller).__name__} carries memory between frames, which needs frames: "
             "use SimConfig(mode='sampled')"
+        )
+    if not isinstance(scene, Scene):
+        raise JaxpixError(
+            f"scene must be a jaxpix.Scene(camera, street, leader), got {type(scene).__name__}"
+        )
+    for name, value, cls in (("camera", scene.camera, Camera), ("street", scene.street, Street),
+                             ("leader", scene.leader, Leader)):  # fmt: skip
+        if value is None and name == "leader":
+            raise JaxpixError("a closed loop needs a leading car; give the scene a leader, e.g. "
+                              "jaxpix.get_leader('red')")  # fmt: skip
+        if not isinstance(value, cls):
+            raise JaxpixError(
+                f"the scene's {name} must be a jaxpix.{cls.__name__}, got {type(value).__name__}"
+            )
+    if not isinstance(dynamics, CarFollowing):
+        raise JaxpixError(
+            f"dynamics must be a jaxpix.CarFollowing (jaxpix.plant('road')), got "
+            f"{type(dynamics).__name__}"
         )
     scene.camera.check()
     scene.leader.check()

@@ -228,6 +228,7 @@ class LinearFeedback(AbstractController):
             raise JaxpixError(
                 f"linear feedback gain must have 3 entries, got {np.shape(self.gain)}"
             )
+        check_finite("linear feedback gain", self.gain, "give three finite numbers")
         return self
 
     def step(self, state, obs: Observation):

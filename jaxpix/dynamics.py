@@ -234,6 +234,14 @@ class InitialState:
 
     def check(self, s_min: float = 0.0) -> InitialState:
         """Raise ``JaxpixError`` on non-finite values or a spacing at or below ``s_min`` m."""
+        try:
+            np.broadcast_shapes(*(np.shape(v) for v in self._values()))
+        except ValueError:
+            shapes = [np.shape(v) for v in self._values()]
+            raise JaxpixError(
+                f"the initial state's spacing, speeds and position have shapes {shapes}, which "
+                "do not broadcast together; give scalars, or arrays of one length"
+            ) from None
         for name, v in zip(
             ("spacing", "leader_speed", "follower_speed", "position"), self._values(), strict=True
         ):

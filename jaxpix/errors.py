@@ -36,8 +36,22 @@ def as_enum(cls, value, what: str):
         raise JaxpixError(f"unknown {what} {value!r}; use one of {names}") from None
 
 
-def check_finite(name: str, x, fix: str) -> None:
+def _numbers(name: str, x) -> np.ndarray | None:
+    """``concrete(x)``, refusing text and other values that are plainly not numbers (which
+    ``concrete`` passes over as None, so the checks would skip them)."""
     v = concrete(x)
+    if v is None and not isinstance(x, jax.core.Tracer):
+        try:
+            kind = np.asarray(x).dtype.kind
+        except Exception:  # tracers inside a list, objects numpy cannot read: left to JAX
+            return None
+        if kind in "USc":
+            raise JaxpixError(f"{name} must be a real number, got {x!r}")
+    return v
+
+
+def check_finite(name: str, x, fix: str) -> None:
+    v = _numbers(name, x)
     if v is not None and not np.all(np.isfinite(v)):
         raise JaxpixError(f"{name} must be finite, got {_fmt(v, np.isfinite(v))}; {fix}")
 
@@ -53,7 +67,7 @@ def check_range(
     fix: str = "",
 ) -> None:
     """Raise unless every element of concrete ``x`` lies in the interval (open ends as given)."""
-    v = concrete(x)
+    v = _numbers(name, x)
     if v is None:
         return
     v = v.astype(np.float64)

@@ -116,6 +116,8 @@ def average_synthesizers(directories, weights=None) -> Synthesizer:
     the network config, its name included, is the first's. Averaging is only meaningful
     for networks fine-tuned from a common start, where the loss between them stays low;
     nothing here checks that."""
+    if isinstance(directories, str | Path):
+        raise JaxpixError(f"give a list of checkpoint directories, got one: {str(directories)!r}")
     dirs = [Path(d) for d in directories]
     if len(dirs) < 2:
         raise JaxpixError(f"averaging needs at least two checkpoints, got {len(dirs)}")

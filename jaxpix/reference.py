@@ -16,7 +16,7 @@ from flax import struct
 from jaxtyping import Array, Float
 
 from jaxpix.camera import Camera
-from jaxpix.errors import JaxpixError, as_enum, check_finite
+from jaxpix.errors import JaxpixError, as_enum, check_range
 from jaxpix.layers import Autodiff, materialize
 from jaxpix.renderer import draw_leader, render_background
 from jaxpix.scene import Scene
@@ -91,7 +91,7 @@ class LearnedReference(AbstractReference):
         object.__setattr__(self, "background", src)
 
     def check(self, camera: Camera) -> LearnedReference:
-        check_finite("s0", self.s0, "give the background spacing in metres")
+        check_range("s0", self.s0, 0.0, lo_open=True, fix="give the background spacing in metres")
         self.synth.check(camera)
         return self
 

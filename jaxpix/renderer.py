@@ -361,6 +361,7 @@ def _draw_boxes(image, rows, cols, weight, colour):
 def render_background(camera: Camera, street: Street, position=0.0) -> Image:
     """The street without the leading car (the paper's y0), seen from ``position`` metres
     along it."""
+    check_finite("position", position, "give the follower's travelled distance in metres")
     # A row vector of columns and a column vector of rows: every per-pixel quantity keeps
     # only the axes it depends on (the ground's depth and its textures are per row), and
     # broadcasting fills the image where two meet.
@@ -393,7 +394,14 @@ def leader_coverage(camera: Camera, leader: Leader, spacing) -> Float[Array, "P 
 
 
 def _check(camera, street, leader, spacing, position):
+    if not isinstance(camera, Camera):
+        raise JaxpixError(f"camera must be a jaxpix.Camera, got {type(camera).__name__}")
     camera.check()
+    if leader is not None and not isinstance(leader, Leader):
+        raise JaxpixError(
+            f"leader must be a jaxpix.Leader (jaxpix.get_leader('red')) or None, got "
+            f"{type(leader).__name__}"
+        )
     if leader is not None:
         leader.check()
     if not isinstance(street, Street):
@@ -416,6 +424,8 @@ def draw_leader(
     """The car at ``spacing`` drawn over a rendered ``background``: ``(image, silhouette)``.
     One background serves several spacings (the camera image and the oracle reference at the
     same position differ only by where the car is)."""
+    check_range("spacing", spacing, 0.0, lo_open=True, fix="give the distance to the leader's "
+                "rear in metres")  # fmt: skip
     quads = leader_quads(leader, jnp.maximum(spacing, camera.near))
     stack = jax.vmap(lambda g: quad_coverage(camera, g))(quads.geom)
     # one split, not an index per use: the reverse pass of each index was a pad to the whole

@@ -118,6 +118,8 @@ def _as_rows(inits: InitialState) -> np.ndarray:
     """(N, 4) physical rows (spacing, leader speed, follower speed, position)."""
     b = check_initial(inits).broadcast()
     rows = np.stack([np.asarray(v, np.float32) for v in b._values()], axis=-1)
+    if rows.ndim == 2 and rows.shape[0] == 0:
+        raise JaxpixError("a sweep needs at least one initial state, got an empty batch")
     if rows.ndim != 2:
         raise JaxpixError(
             "a sweep needs a batch of initial states (leaves of shape (N,)), got leaves of shape "

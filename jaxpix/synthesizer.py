@@ -40,7 +40,7 @@ import numpy as np
 from flax import struct
 from jaxtyping import Array, Float
 
-from jaxpix.errors import JaxpixError, as_enum
+from jaxpix.errors import JaxpixError, as_enum, check_range
 from jaxpix.layers import (
     Autodiff,
     bottleneck_conv_dense,
@@ -350,14 +350,29 @@ class Synthesizer:
     def batch(self, images: Float[Array, "N S S 3"], sbar: Float[Array, " N"]):
         return self.batch_and_flow(images, sbar)[0]
 
+    def _check_inputs(self, images, sbar, batched: bool) -> None:
+        s = self.config.size
+        want = ("N", s, s, 3) if batched else (s, s, 3)
+        shape = tuple(np.shape(images))
+        ok = len(shape) == len(want) and shape[-3:] == (s, s, 3)
+        if not ok:
+            raise JaxpixError(
+                f"the synthesizer takes {'a batch of ' if batched else ''}images of shape "
+                f"{want} (H x W x 3, values in [0, 1]), got {shape}"
+            )
+        check_range("sbar", sbar, 0.0, lo_open=True, fix="give the desired spacing in metres")
+        check_range("image", images, 0.0, 1.0, fix="give RGB values in [0, 1] (not 0-255)")
+
     def batch_and_flow(self, images: Float[Array, "N S S 3"], sbar: Float[Array, " N"]):
         """``(views, flow)``: the synthesized views (N, S, S, 3) and the flow that made them."""
+        self._check_inputs(images, sbar, batched=True)
         grid, ad = self.config.grid, self.autodiff
         images = materialize(images)
         flow = self.flow(images, sbar)
         return jax.vmap(lambda i, f: warp(i, f, grid, ad))(images, flow), flow
 
     def __call__(self, image: Float[Array, "S S 3"], sbar) -> Float[Array, "S S 3"]:
+        self._check_inputs(image, sbar, batched=False)
         sbar = jnp.reshape(jnp.asarray(sbar, image.dtype), (1,))
         return self.batch(image[None], sbar)[0]
 

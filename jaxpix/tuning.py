@@ -24,6 +24,7 @@ import dataclasses
 import functools
 import json
 import math
+import numbers
 from pathlib import Path
 
 import jax
@@ -38,7 +39,7 @@ from jaxpix.camera import Camera
 from jaxpix.closedloop import Mode, SimConfig, check_inputs, simulate
 from jaxpix.control import PAPER_GAIN, ErrorKind
 from jaxpix.dynamics import CarFollowing, InitialState
-from jaxpix.errors import JaxpixError, as_enum, concrete
+from jaxpix.errors import JaxpixError, as_enum, check_finite, check_range, concrete
 from jaxpix.layers import Autodiff
 from jaxpix.scene import Scene, get_leader, get_street, stack
 from jaxpix.stability import summarize
@@ -66,6 +67,8 @@ class CostConfig:
 
     def __post_init__(self):
         object.__setattr__(self, "kind", as_enum(ErrorKind, self.kind, "error image"))
+        for name in ("lam", "rho", "collision_weight", "s_safe"):  # a weight < 0 rewards cost
+            check_range(f"cost {name}", getattr(self, name), 0.0, fix="give a number >= 0")
 
 
 @struct.dataclass
@@ -89,8 +92,14 @@ def make_episodes(streets, colours, sbars, n: int, key, *, x2_range=(-6.0, 4.0),
     in [0, 300) m (explicit PRNG ``key``). The errors are taken against each episode's s̄ and
     the v̄ of ``dyn`` (the plant the episodes will run on; ``tune`` and ``evaluate`` refuse
     another) and stored as physical initial states."""
-    if n < 1:
-        raise JaxpixError(f"need at least one episode, got {n}")
+    if isinstance(n, bool) or not isinstance(n, numbers.Integral) or n < 1:
+        raise JaxpixError(f"need a whole number of episodes, at least one, got {n!r}")
+    for what, names in (("streets", streets), ("colours", colours), ("sbars", sbars)):
+        if isinstance(names, str) or len(names) == 0:
+            raise JaxpixError(f"{what} must be a non-empty sequence, got {names!r}")
+    check_range("sbars", sbars, 0.0, lo_open=True, fix="give metres > 0")
+    for what, rng in (("x2_range", x2_range), ("x3_range", x3_range)):
+        check_finite(what, rng, "give two finite numbers, low and high")
     k1, k2, k3, k4, k5, k6 = jax.random.split(key, 6)
     si = np.asarray(jax.random.randint(k1, (n,), 0, len(streets)))
     ci = np.asarray(jax.random.randint(k2, (n,), 0, len(colours)))

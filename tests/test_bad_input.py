@@ -16,6 +16,7 @@ import os
 import tempfile
 from pathlib import Path
 
+import jax
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -249,3 +250,83 @@ def test_sigterm_ends_the_command_while_its_computation_runs(tmp_path):
             proc.wait()
     assert rc == 128 + signal.SIGTERM
     assert list(tmp_path.iterdir()) == []
+
+
+def _api_cases():
+    """(what, call, expected words) for the library's boundary, each a mistake a new user
+    makes (from a reviewer's probe of the API): each must be a one-line JaxpixError."""
+    import jax.numpy as jnp
+    import numpy as np
+
+    import jaxpix as jp
+    from jaxpix.renderer import draw_leader, render_background
+    from jaxpix.tuning import CostConfig
+
+    cam = jp.Camera(width=16, height=16)
+    st, ld = jp.get_street("downtown"), jp.get_leader("red")
+    scene, dyn = jp.Scene(cam, st, ld), jp.plant("road")
+    ctrl, one = jp.PixelController(jp.PAPER_GAIN, "generalized"), jp.InitialState(12.0, 13.3, 13.3)
+    sim = jp.SimConfig(duration=1.0, fps=10.0)
+    synth = jp.load_synthesizer()
+    y = jnp.full((64, 64, 3), 0.5)
+    bg = render_background(cam, st, 0.0)
+    key = jax.random.key(0)
+    nan = float("nan")
+    return [
+        ("NaN linear gains", lambda: jp.LinearFeedback((nan, 0.0, 0.0)).check(cam),
+         "linear feedback gain must be finite"),
+        ("NaN s̄ to the synthesizer", lambda: synth(y, nan), "sbar must lie in (0"),
+        ("negative s̄", lambda: synth(y, -5.0), "sbar must lie in (0"),
+        ("a 0-255 image", lambda: synth(y * 255, 10.0), "give RGB values in [0, 1]"),
+        ("four channels", lambda: synth(jnp.zeros((64, 64, 4)), 10.0), "images of shape"),
+        ("NaN position", lambda: render_background(cam, st, nan), "position must be finite"),
+        ("NaN spacing", lambda: draw_leader(cam, ld, nan, bg), "spacing must lie in (0"),
+        ("NaN s̄ episodes", lambda: jp.make_episodes(["downtown"], ["red"], [nan], 2, key,
+                                                     dyn=dyn), "sbars must lie in (0"),
+        ("NaN x2 range", lambda: jp.make_episodes(["downtown"], ["red"], [10.0], 2, key,
+                                                  x2_range=(nan, 1.0), dyn=dyn),
+         "x2_range must be finite"),
+        ("NaN cost weight", lambda: CostConfig(lam=nan), "cost lam must lie in [0"),
+        ("negative cost weight", lambda: CostConfig(rho=-1.0), "cost rho must lie in [0"),
+        ("negative s0", lambda: jp.LearnedReference(synth, s0=-5.0).check(jp.Camera()),
+         "s0 must lie in (0"),
+        ("no leader", lambda: jp.simulate(jp.Scene(cam, st, None), dyn, ctrl, one, config=sim),
+         "needs a leading car"),
+        ("a tuple scene", lambda: jp.simulate((cam, st, ld), dyn, ctrl, one, config=sim),
+         "scene must be a jaxpix.Scene"),
+        ("a plant by name", lambda: jp.simulate(scene, "road", ctrl, one, config=sim),
+         "dynamics must be a jaxpix.CarFollowing"),
+        ("a batch to simulate", lambda: jp.simulate(scene, dyn, ctrl,
+                                                    jp.InitialState(np.array([12.0, 14.0]),
+                                                                    13.3, 13.3), config=sim),
+         "simulate runs one initial state"),
+        ("mismatched lengths", lambda: jp.InitialState(np.ones(3) * 12, np.ones(2), 0.0).check(),
+         "do not broadcast together"),
+        ("an empty sweep", lambda: jp.sweep(scene, dyn, ctrl, jp.InitialState(np.zeros(0), 0, 0),
+                                            config=sim, progress=False), "empty batch"),
+        ("a text duration", lambda: jp.SimConfig("1", 10.0), "must be one number"),
+        ("an array fps", lambda: jp.SimConfig(1.0, np.array([10.0, 20.0])), "must be one number"),
+        ("a billion frames", lambda: jp.SimConfig(1e8, 10.0), "over the 10,000,000"),
+        ("infinite s_min", lambda: jp.SimConfig(s_min=float("inf")), "s_min must be > 0"),
+        ("one path to average", lambda: jp.average_synthesizers("some/dir"), "give a list"),
+        ("a colour name for a leader", lambda: jp.render(cam, st, "red", 10.0),
+         "leader must be a jaxpix.Leader"),
+        ("a camera by name", lambda: jp.render("cam", st, ld, 10.0), "camera must be a"),
+        ("text for a number", lambda: jp.InitialState("14", 0.0, 0.0).check(),
+         "must be a real number, got '14'"),
+    ]  # fmt: skip
+
+
+def test_api_misuse_is_refused_in_one_line():
+    import jax.numpy as jnp
+
+    import jaxpix as jp
+
+    for what, call, says in _api_cases():
+        with pytest.raises(jp.JaxpixError) as info:
+            call()
+        msg = str(info.value)
+        assert says in msg and "\n" not in msg, (what, msg)
+    # a JAX scalar where a float goes is fine (made a float: the config stays hashable)
+    cfg = jp.SimConfig(jnp.float32(1.0), 10)
+    assert isinstance(cfg.duration, float) and isinstance(cfg.fps, float) and hash(cfg)

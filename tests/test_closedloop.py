@@ -420,18 +420,25 @@ def test_summarize_on_hand_computed_trajectories():
 
 
 def test_a_sweep_flags_and_warns_about_runs_that_leave_the_floats():
-    """A NaN force (here a linear feedback with a NaN gain: the renders are dead code) makes
-    NaN states, whose spacing is never below s_min: without the flag they would read as
-    collision-free runs."""
+    """A NaN force (here a controller that computes one from the state: a NaN gain is refused
+    at the boundary, a NaN made inside the loop cannot be) makes NaN states, whose spacing is
+    never below s_min: without the flag they would read as collision-free runs."""
     dyn = CarFollowing(sbar=12.0)
     x0s = initial_grid(dyn, (-1.0, 1.0), (0.0, 0.0), (2, 1))
     cfg = SimConfig(duration=1.0, fps=10.0)
     good = sweep(SCENE, dyn, jp.LinearFeedback(), x0s, config=cfg, progress=False)
     assert np.asarray(good.finite).all()
-    bad_gain = jp.LinearFeedback(jnp.asarray([0.0, jnp.nan, 0.0]))
     with pytest.warns(RuntimeWarning, match="2 of 2 sweep runs left the floats"):
-        bad = sweep(SCENE, dyn, bad_gain, x0s, config=cfg, progress=False)
+        bad = sweep(SCENE, dyn, _NaNForce(), x0s, config=cfg, progress=False)
     assert not np.asarray(bad.finite).any() and not np.asarray(bad.collided).any()
+
+
+@struct.dataclass
+class _NaNForce(jp.AbstractController):
+    """A force of sqrt(-1 - x2^2): NaN at every frame."""
+
+    def step(self, state, obs):
+        return jnp.sqrt(-1.0 - obs.x[1] ** 2), state
 
 
 @struct.dataclass
