@@ -26,6 +26,8 @@ printed=True)`` evaluates the printed formula, to show where it stops solving th
 from __future__ import annotations
 
 import dataclasses
+import math
+import numbers
 
 import numpy as np
 
@@ -169,6 +171,8 @@ def solve_sof(
     import jax.numpy as jnp
     import optimistix as optx
 
+    if not (isinstance(tol, numbers.Real) and tol > 0 and math.isfinite(tol)):
+        raise JaxpixError(f"tol must be a positive number (a residual bound), got {tol!r}")
     A, B, C = matrices(alpha1, m1, alpha2, m2, c)
     # a generic start: the right signs and orders of magnitude, not the solution
     scale_p = abs(c) * m2**2 / alpha2 + abs(c) * alpha2 + 1.0

@@ -160,7 +160,7 @@ def sweep(
     by the device count (the last call is padded)."""
     config = SimConfig() if config is None else config
     check_summary_settings(tail, band)
-    if not (isinstance(chunk, int) and chunk >= 1):
+    if isinstance(chunk, bool) or not (isinstance(chunk, int) and chunk >= 1):
         raise JaxpixError(f"chunk must be an integer >= 1 runs per device, got {chunk!r}")
     rows = _as_rows(inits)
     devices = jax.devices()

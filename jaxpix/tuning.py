@@ -257,8 +257,10 @@ class TuneOptions:
     def __post_init__(self):
         if self.autodiff is not None:
             object.__setattr__(self, "autodiff", as_enum(Autodiff, self.autodiff, "autodiff mode"))
-        if self.steps < 1 or self.eval_every < 1 or self.patience < 1:
-            raise JaxpixError("steps, eval_every and patience must be >= 1")
+        for name in ("steps", "eval_every", "patience"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, numbers.Integral) or v < 1:
+                raise JaxpixError(f"{name} must be a whole number >= 1, got {v!r}")
         if not (math.isfinite(self.lr) and self.lr > 0):
             raise JaxpixError(f"the learning rate must be a positive number, got {self.lr}")
 
