@@ -103,12 +103,12 @@ class SimConfig:
             raise JaxpixError(f"frame rate must be > 0 frames per second, got {self.fps!r}")
         if not (self.duration > 0 and math.isfinite(self.duration)):
             raise JaxpixError(f"duration must be > 0 seconds, got {self.duration!r}")
-        if self.duration * self.fps < 1.0 - 1e-9:
+        frames = self.duration * self.fps
+        if frames < 1.0 - 1e-9:
             raise JaxpixError(
                 f"duration {self.duration:g} s at {self.fps:g} fps is less than one frame; give "
                 f"a duration of at least one frame interval ({1 / self.fps:g} s) or a higher fps"
             )
-        frames = self.duration * self.fps
         if frames > MAX_FRAMES:
             raise JaxpixError(
                 f"duration {self.duration:g} s at {self.fps:g} fps is {frames:.3g} frames, over "

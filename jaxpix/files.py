@@ -53,7 +53,7 @@ def check_distinct_outputs(*paths) -> None:
     for p in paths:
         if p is None or p == "":
             continue
-        key = Path(p).absolute().resolve()
+        key = Path(p).resolve()
         if key in seen:
             raise JaxpixError(
                 f"outputs {str(seen[key])!r} and {str(p)!r} are the same file; give each its "
