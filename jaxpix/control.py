@@ -80,11 +80,23 @@ def _pixel_abs_jvp(width, primals, tangents):
     return jnp.abs(x), slope.astype(x.dtype) * t
 
 
+def _broadcast(what: str, fix: str, *arrays) -> None:
+    """A one-line error for arrays whose shapes (static, also under jit) cannot combine."""
+    shapes = [np.shape(a) for a in arrays]
+    try:
+        np.broadcast_shapes(*shapes)
+    except ValueError:
+        got = ", ".join("x".join(map(str, s)) or "scalar" for s in shapes)
+        raise JaxpixError(f"{what} have shapes {got}, which do not broadcast; {fix}") from None
+
+
 def error_image(kind: ErrorKind, ybar, y, y0):
     """The error image e (same shape as the images; any leading batch axes). The
     generalized one's |.| is ``pixel_abs``: exact values, a derivative that ignores
     differences below ``KINK_WIDTH``."""
-    if as_enum(ErrorKind, kind, "error image") is ErrorKind.PLAIN:
+    kind = as_enum(ErrorKind, kind, "error image")
+    _broadcast("error_image's ybar, y and y0", "give images of one size, H x W x 3", ybar, y, y0)
+    if kind is ErrorKind.PLAIN:
         return ybar - y
     return pixel_abs(y - y0) - pixel_abs(ybar - y0)
 
@@ -92,6 +104,8 @@ def error_image(kind: ErrorKind, ybar, y, y0):
 def force_error(force_max, gain, e, axis=None):
     """``force_max * mean(gain * e)`` (N): the gain convention, written once. ``axis``: the
     image axes to average over when ``e`` carries batch axes (default: all)."""
+    _broadcast("force_error's gain and e", "give a gain of the image's shape or one number",
+               gain, e)  # fmt: skip
     return force_max * jnp.mean(gain * e, axis=axis)
 
 

@@ -303,7 +303,9 @@ class CarFollowing:
                 name, getattr(self, name), 0.0, lo_open=True, fix=f"give a positive value in {unit}"
             )
         check_range("sbar", self.sbar, 0.0, lo_open=True, fix="give the desired spacing in metres")
-        check_finite("vbar", self.vbar, "give the leader's cruise speed in m/s")
+        check_range(
+            "vbar", self.vbar, 0.0, lo_open=True, fix="give the leader's cruise speed in m/s > 0"
+        )
         check_range("force_max", self.force_max, 0.0, lo_open=True, fix="give newtons > 0")
         check_range(
             "cruise_throttle", self.cruise_throttle, 0.0, 1.0, lo_open=True, fix="give (0, 1]"

@@ -50,6 +50,34 @@ def _numbers(name: str, x) -> np.ndarray | None:
     return v
 
 
+def real(name: str, x, fix: str = "") -> float:
+    """``x`` as a Python float when it is one real number (a JAX or numpy scalar too), else a
+    one-line ``JaxpixError``: for arguments numpy would read as text or arrays."""
+    v = concrete(x)
+    if isinstance(x, bool) or v is None or v.shape != () or v.dtype.kind == "b":
+        fix = f"; {fix}" if fix else ""
+        raise JaxpixError(f"{name} must be one real number, got {_short(x)}{fix}")
+    return float(v)
+
+
+def reals(name: str, x, ndim: int, fix: str = "") -> np.ndarray:
+    """``x`` as a float64 array of ``ndim`` axes, else a one-line ``JaxpixError``."""
+    v = concrete(x)
+    if v is None or v.ndim != ndim or v.dtype.kind == "b":
+        what = "one number" if ndim == 0 else f"a {ndim}-D array of numbers"
+        got = _short(x) if v is None else f"shape {v.shape}"
+        fix = f"; {fix}" if fix else ""
+        raise JaxpixError(f"{name} must be {what}, got {got}{fix}")
+    return v.astype(np.float64)
+
+
+def _short(x) -> str:
+    if hasattr(x, "shape") and np.shape(x) != ():
+        return f"an array of shape {tuple(np.shape(x))}"
+    text = repr(x)
+    return text if len(text) <= 40 and "\n" not in text else f"a {type(x).__name__}"
+
+
 def check_finite(name: str, x, fix: str) -> None:
     v = _numbers(name, x)
     if v is not None and not np.all(np.isfinite(v)):

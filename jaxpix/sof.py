@@ -31,7 +31,7 @@ import numbers
 
 import numpy as np
 
-from jaxpix.errors import JaxpixError
+from jaxpix.errors import JaxpixError, real
 
 
 @dataclasses.dataclass(frozen=True)
@@ -77,6 +77,11 @@ class SOFResult:
 
 def matrices(alpha1: float, m1: float, alpha2: float, m2: float, c: float):
     """(A, B, C) of the appendix, float64."""
+    alpha1, m1, alpha2, m2 = (
+        real(name, v, "give N s/m or kg")
+        for name, v in (("alpha1", alpha1), ("m1", m1), ("alpha2", alpha2), ("m2", m2))
+    )
+    c = real("c", c, "the error's output scale (assumption A5)")
     for name, v in (("alpha1", alpha1), ("m1", m1), ("alpha2", alpha2), ("m2", m2)):
         if not (np.isfinite(v) and v > 0):
             raise JaxpixError(f"{name} must be a positive finite number, got {v}")
@@ -174,6 +179,7 @@ def solve_sof(
     if not (isinstance(tol, numbers.Real) and tol > 0 and math.isfinite(tol)):
         raise JaxpixError(f"tol must be a positive number (a residual bound), got {tol!r}")
     A, B, C = matrices(alpha1, m1, alpha2, m2, c)
+    g2 = real("g2", g2, "give the solution family's G2 member")
     # a generic start: the right signs and orders of magnitude, not the solution
     scale_p = abs(c) * m2**2 / alpha2 + abs(c) * alpha2 + 1.0
     scale_g = abs(c) * m2 / alpha2 + 1.0

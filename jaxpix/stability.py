@@ -23,8 +23,8 @@ from jaxtyping import Array, Bool, Float
 from tqdm.auto import tqdm
 
 from jaxpix.closedloop import SimConfig, Trajectory, check_inputs, simulate
-from jaxpix.dynamics import InitialState, check_initial
-from jaxpix.errors import JaxpixError
+from jaxpix.dynamics import CarFollowing, InitialState, check_initial
+from jaxpix.errors import JaxpixError, check_range, concrete
 from jaxpix.utils import nearest_root  # noqa: F401 (re-exported: its home was here)
 
 
@@ -59,6 +59,12 @@ def check_summary_settings(tail: float, band: float) -> None:
 
 def summarize(traj: Trajectory, sbar, *, tail: float = 0.25, band: float = 0.5) -> Summary:
     """Figures of a trajectory (jittable and vmappable; ``tail`` and ``band`` static)."""
+    if not isinstance(traj, Trajectory):
+        raise JaxpixError(
+            f"summarize needs a jaxpix.Trajectory, got {type(traj).__name__}; "
+            "pass what simulate returns"
+        )
+    check_range("sbar", sbar, 0.0, lo_open=True, fix="give the desired spacing in metres")
     check_summary_settings(tail, band)
     n = traj.t.shape[-1]
     k0 = min(n - 1, int(math.floor((1.0 - tail) * (n - 1))))
@@ -98,11 +104,25 @@ def initial_grid(dynamics, x2_range, x3_range, grid=(21, 21), x1=0.0, position=0
     error coordinates: x2 = s̄ - s (m) over ``x2_range``, x3 = v̄ - v2 (m/s) over
     ``x3_range``, the leader at v̄ - ``x1``; x2 varies slowest. The result is physical, so a
     sweep under other dynamics starts from the same spacings and speeds, not shifted ones."""
+    if not isinstance(dynamics, CarFollowing):
+        raise JaxpixError(
+            f"dynamics must be a jaxpix.CarFollowing, got {type(dynamics).__name__}; "
+            "build one with jaxpix.plant('road')"
+        )
+    if not (
+        len(grid) == 2
+        and all(isinstance(n, numbers.Integral) and not isinstance(n, bool) for n in grid)
+    ):
+        raise JaxpixError(f"grid must be two whole numbers (n2, n3), got {grid!r}")
     n2, n3 = grid
     if n2 < 1 or n3 < 1:
         raise JaxpixError(f"grid must be at least 1x1, got {n2}x{n3}")
     for name, r in (("x2", x2_range), ("x3", x3_range)):
-        if len(r) != 2 or not all(math.isfinite(v) for v in r):
+        if (
+            len(r) != 2
+            or not all(concrete(v) is not None and np.shape(v) == () for v in r)
+            or not all(math.isfinite(v) for v in r)
+        ):
             raise JaxpixError(f"{name} range must be two finite numbers, got {tuple(r)}")
     g2, g3 = np.meshgrid(np.linspace(*x2_range, n2), np.linspace(*x3_range, n3), indexing="ij")
     sbar, vbar = float(dynamics.sbar), float(dynamics.vbar)

@@ -14,7 +14,17 @@ def stack(items):
     items = list(items)
     if not items:
         raise JaxpixError("nothing to stack; give at least one street or leader")
-    return jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *items)
+    kinds = {type(item).__name__ for item in items}
+    if len(kinds) > 1:
+        raise JaxpixError(f"stack needs items of one kind, got {', '.join(sorted(kinds))}")
+    try:
+        return jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *items)
+    except (TypeError, ValueError) as err:  # leaves of other shapes, cameras of other sizes
+        first = str(err).splitlines()[0] if str(err) else type(err).__name__
+        raise JaxpixError(
+            f"stack needs items of one structure and shape ({first}); "
+            "give cameras of one size and leaves of one shape"
+        ) from None
 
 
 def nearest_root(grid, values, target: float) -> float | None:

@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from jaxpix.errors import JaxpixError
+from jaxpix.errors import JaxpixError, real, reals
 
 
 def _cumint(x, f):
@@ -71,8 +71,12 @@ def theorem2(
     """Theoretical radius and ultimate bound (metres, m/s combined as ||(x2, x3)||) from the
     exact control ``u_star`` (N) sampled at ``x2`` (m) and ``eps2`` (N). ``kappas``: the values
     of w3 / (m2/α2)^2 scanned (all > 1)."""
-    x2 = np.asarray(x2, float)
-    u_star = np.asarray(u_star, float)
+    x2 = reals("x2", x2, 1, "give the spacing errors (m) the forces were sampled at")
+    u_star = reals("u_star", u_star, 1, "give one force (N) per x2")
+    eps2 = real("eps2", eps2, "give a force in N")
+    m2, alpha2, x3_max = (
+        real(n, v) for n, v in (("m2", m2), ("alpha2", alpha2), ("x3_max", x3_max))
+    )
     if u_star.shape != x2.shape:
         raise JaxpixError(
             f"u_star has shape {u_star.shape} but x2 has {x2.shape}: give one force (N) per x2"
@@ -90,7 +94,7 @@ def theorem2(
         raise JaxpixError(f"eps2 must be a finite force >= 0 N, got {eps2}")
     if not np.all(np.isfinite(u_star)):
         raise JaxpixError("u_star has non-finite values; check the error curves")
-    kappas = np.geomspace(1.05, 400.0, 40) if kappas is None else np.asarray(kappas, float)
+    kappas = np.geomspace(1.05, 400.0, 40) if kappas is None else reals("kappas", kappas, 1)
     if kappas.ndim != 1 or kappas.size == 0 or not np.all(np.isfinite(kappas)):
         raise JaxpixError("kappas must be a non-empty 1-D list of finite values > 1")
     if np.any(kappas <= 1):
