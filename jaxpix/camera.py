@@ -56,8 +56,15 @@ class Camera:
                     f"camera {name} must be at most {MAX_SIDE} pixels, got {v!r}: a frame takes "
                     "about 0.4 KB per pixel to render (4096 x 4096: about 7 GB)"
                 )
-        if not (isinstance(self.near, int | float) and self.near > 0 and math.isfinite(self.near)):
-            raise JaxpixError(f"camera near must be a positive number of metres, got {self.near!r}")
+        near = self.near
+        if not (
+            isinstance(near, numbers.Real)
+            and not isinstance(near, bool)
+            and near > 0
+            and math.isfinite(near)
+        ):
+            raise JaxpixError(f"camera near must be a positive number of metres, got {near!r}")
+        object.__setattr__(self, "near", float(near))  # a numpy scalar too; static, hashable
 
     def check(self) -> Camera:
         """Raise ``JaxpixError`` if a concrete leaf is out of range; return self."""

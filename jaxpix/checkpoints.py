@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import numbers
 import shutil
 import warnings
 from pathlib import Path
@@ -26,7 +27,7 @@ import numpy as np
 import orbax.checkpoint as ocp
 
 from jaxpix.errors import JaxpixError
-from jaxpix.files import check_output_dir, write_json
+from jaxpix.files import as_path, check_output_dir, write_json
 
 CHECKSUMS = "jaxpix-checksums.json"
 _FORMAT = 1
@@ -35,6 +36,12 @@ _FORMAT = 1
 def _manager(directory, create: bool, max_to_keep: int = 3) -> ocp.CheckpointManager:
     options = ocp.CheckpointManagerOptions(max_to_keep=max_to_keep, create=create)
     return ocp.CheckpointManager(Path(directory).absolute(), options=options)
+
+
+def _whole_step(step) -> int:
+    if isinstance(step, bool) or not isinstance(step, numbers.Integral) or step < 0:
+        raise JaxpixError(f"a checkpoint step must be a whole number >= 0, got {step!r}")
+    return int(step)
 
 
 def _step_dir(directory, step: int) -> Path:
@@ -76,6 +83,14 @@ def save_checkpoint(
     that found its best again or earlier): they are moved aside, and removed once the new
     step is sealed. Without it, saving over a sealed step is refused."""
     check_output_dir(directory)  # before orbax, whose error for a file is a logged traceback
+    step = _whole_step(step)
+    try:  # before orbax, whose error for other values is a logged traceback and a temp dir
+        json.dumps(config)
+    except (TypeError, ValueError) as e:
+        raise JaxpixError(
+            "a checkpoint's description must be JSON-ready (numbers, strings, lists, dicts; "
+            f"Python floats, not numpy's): {e}"
+        ) from None
     bad, total = _non_finite(state)
     if bad:
         raise JaxpixError(
@@ -165,7 +180,8 @@ def seal_checkpoint(directory, step: int | None = None) -> Path:
     """Write the checksums of step ``step`` (default: the newest) of ``directory`` as its files
     are now. ``save_checkpoint`` does this itself; call it only to adopt a checkpoint you trust
     that was written without them (by orbax directly, or by jaxpix before checksums)."""
-    step = latest_step(directory) if step is None else int(step)
+    as_path("a checkpoint directory", directory)
+    step = latest_step(directory) if step is None else _whole_step(step)
     if step is None:
         raise JaxpixError(f"no checkpoint in {str(directory)!r} to seal")
     step_dir = _step_dir(directory, step)
@@ -186,7 +202,8 @@ def verify_checkpoint(
     """Check every file of step ``step`` (default: the newest) against its checksums; return
     the step, or raise a one-line ``JaxpixError`` naming the missing or damaged file
     (``missing``: the fix named where there is no checkpoint at all)."""
-    step = latest_step(directory) if step is None else int(step)
+    as_path("a checkpoint directory", directory)
+    step = latest_step(directory) if step is None else _whole_step(step)
     if step is None:
         d = Path(directory)
         if d.name.isdigit() and latest_step(d.parent) is not None:  # a step's own directory
@@ -198,7 +215,11 @@ def verify_checkpoint(
     step_dir = _step_dir(directory, step)
     sums = step_dir / CHECKSUMS
     fallback = f"restore it from a good copy, or delete {str(step_dir)!r} to use an older step"
-    if step_dir.is_dir() and not any(step_dir.iterdir()):
+    if not step_dir.is_dir():
+        have = latest_step(directory)
+        newest = f"its newest is {have}" if have is not None else "it holds none"
+        raise JaxpixError(f"no checkpoint step {step} in {str(directory)!r}; {newest}")
+    if not any(step_dir.iterdir()):
         raise JaxpixError(f"checkpoint step {step} in {str(directory)!r} is empty; {fallback}")
     if not sums.is_file():
         raise JaxpixError(
@@ -227,7 +248,7 @@ def verify_checkpoint(
 
 def latest_step(directory) -> int | None:
     """The newest step saved in ``directory``, or None if there is none."""
-    if not Path(directory).is_dir():
+    if not as_path("a checkpoint directory", directory).is_dir():
         return None
     with _manager(directory, create=False) as mngr:
         return mngr.latest_step()

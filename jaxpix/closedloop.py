@@ -149,10 +149,29 @@ class Trajectory:
     t_collision: Float[Array, ""]
 
 
+def _check_observe(scene, dynamics, reference, x) -> None:
+    if not isinstance(scene, Scene):
+        raise JaxpixError(f"scene must be a jaxpix.Scene, got {type(scene).__name__}")
+    if not isinstance(dynamics, CarFollowing):
+        raise JaxpixError(f"dynamics must be a jaxpix.CarFollowing, got {type(dynamics).__name__}")
+    if not isinstance(reference, AbstractReference):
+        raise JaxpixError(
+            "reference must be an AbstractReference (OracleReference(), LearnedReference(synth)"
+            f"), got {type(reference).__name__}"
+        )
+    if isinstance(x, InitialState) or np.shape(x) != (4,):
+        got = "an InitialState" if isinstance(x, InitialState) else f"shape {np.shape(x)}"
+        raise JaxpixError(
+            f"x must be the error state, shape (4,), got {got}; make it with "
+            "dynamics.error_state(init)"
+        )
+
+
 def observe(scene: Scene, dynamics: CarFollowing, reference, x, position, dt) -> Observation:
     """The controller's observation at error state ``x`` with the camera at ``position``
     (metres): the frame, the reference's ``ybar`` and ``y0``, the state, ``force_max`` and the
     frame interval ``dt`` (s)."""
+    _check_observe(scene, dynamics, reference, x)
     y, ybar, y0 = reference.observe(scene, dynamics.spacing(x), dynamics.sbar, position)
     dt = jnp.asarray(dt, x.dtype)
     return Observation(y, ybar, y0, x, jnp.asarray(dynamics.force_max, x.dtype), dt)
@@ -397,6 +416,12 @@ def check_inputs(scene, dynamics, controller, init, config, reference=None, solv
     scene.camera.check()
     scene.leader.check()
     dynamics.check()
+    for name in ("m1", "m2", "alpha1", "alpha2", "vbar", "sbar", "force_max", "cruise_throttle"):
+        if np.ndim(getattr(dynamics, name)) != 0:  # static: a vmapped plant's leaves are scalars
+            raise JaxpixError(
+                f"the plant's {name} must be one number here, got shape "
+                f"{np.shape(getattr(dynamics, name))}; to run several plants, jax.vmap over them"
+            )
     controller.check(scene.camera)
     if reference is not None:
         reference.check(scene.camera)

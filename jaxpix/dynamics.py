@@ -36,6 +36,7 @@ pace, 1.16 m/s cruise, 1.34 s time constant); ``analysis/seed_plant.py`` makes t
 
 from __future__ import annotations
 
+import dataclasses
 import enum
 import math
 
@@ -146,12 +147,21 @@ class LeaderProfile:
     @classmethod
     def knots(cls, rows) -> LeaderProfile:
         """From ``[(time_s, throttle, brake_mps2), ...]``."""
-        rows = [tuple(r) for r in rows]
+        try:
+            rows = [tuple(r) for r in rows]
+        except TypeError:
+            raise JaxpixError(
+                "leader profile knots must be a list of (time, throttle, brake) triples, got "
+                f"{rows!r:.60}"
+            ) from None
         if not rows or any(len(r) != 3 for r in rows):
             raise JaxpixError(
                 "leader profile knots must be (time, throttle, brake) triples, got "
                 f"{[len(r) for r in rows]} values per knot"
             )
+        for v in (v for r in rows for v in r):  # range checks by column follow, in check()
+            if isinstance(v, str | bytes) or v is None:
+                raise JaxpixError(f"leader profile knots must be numbers, got {v!r}")
         # jnp, not numpy: a knot may be traced (a deceleration under vmap or grad)
         cols = (jnp.stack([jnp.asarray(r[i], jnp.float32) for r in rows]) for i in range(3))
         return cls(*cols).check()
@@ -161,6 +171,10 @@ class LeaderProfile:
         """From text: ``cruise``, ``seed``, ``brake:T:D`` (brake at T s with D m/s^2),
         ``stopgo:T:D:H`` (brake at T s, hold H s, go again) or explicit knots
         ``t,throttle,brake;t,throttle,brake;...``."""
+        if not isinstance(spec, str):
+            raise JaxpixError(
+                f"a leader profile spec must be text (e.g. 'brake:20:3'), got {spec!r}"
+            )
         spec = spec.strip()
         name, _, rest = spec.partition(":")
         try:
@@ -194,6 +208,8 @@ def _after_start(at) -> bool:
 def parse_profile(spec: str) -> LeaderProfile | None:
     """A command line's ``--leader-profile``: None for plain ``cruise`` (eq. (1) exactly, no
     schedule to evaluate), else ``LeaderProfile.parse(spec)``."""
+    if not isinstance(spec, str):
+        raise JaxpixError(f"a leader profile spec must be text (e.g. 'brake:20:3'), got {spec!r}")
     return None if spec.strip() == "cruise" else LeaderProfile.parse(spec)
 
 
@@ -298,6 +314,8 @@ class CarFollowing:
 
     def check(self) -> CarFollowing:
         """Raise ``JaxpixError`` if a concrete leaf is out of range; return self."""
+        if not isinstance(self.feedforward, bool):
+            raise JaxpixError(f"feedforward must be True or False, got {self.feedforward!r}")
         for name, unit in (("m1", "kg"), ("m2", "kg"), ("alpha1", "N s/m"), ("alpha2", "N s/m")):
             check_range(
                 name, getattr(self, name), 0.0, lo_open=True, fix=f"give a positive value in {unit}"
@@ -452,6 +470,14 @@ class Plant(enum.Enum):
 def plant(kind: Plant | str = Plant.ROAD, **overrides) -> CarFollowing:
     """A preset plant with ``overrides`` (sbar, feedforward, profile, ...)."""
     kind = as_enum(Plant, kind, "plant")
+    fields = [f.name for f in dataclasses.fields(CarFollowing)]
+    unknown = sorted(set(overrides) - set(fields))
+    if unknown:
+        raise JaxpixError(
+            f"plant has no parameter {unknown[0]!r}; override one of {', '.join(fields)}"
+        )
+    if not isinstance(overrides.get("feedforward", False), bool):
+        raise JaxpixError(f"feedforward must be True or False, got {overrides['feedforward']!r}")
     if kind is Plant.ROAD:
         return CarFollowing(**overrides)
     alpha = SEED_MASS / SEED_TAU

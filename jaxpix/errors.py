@@ -39,6 +39,8 @@ def as_enum(cls, value, what: str):
 def _numbers(name: str, x) -> np.ndarray | None:
     """``concrete(x)``, refusing text and other values that are plainly not numbers (which
     ``concrete`` passes over as None, so the checks would skip them)."""
+    if x is None:
+        raise JaxpixError(f"{name} must be a number, got None")
     v = concrete(x)
     if v is None and not isinstance(x, jax.core.Tracer):
         try:
@@ -78,10 +80,19 @@ def _short(x) -> str:
     return text if len(text) <= 40 and "\n" not in text else f"a {type(x).__name__}"
 
 
+# jaxpix computes in float32: a float64 value past its range would become inf inside
+F32_MAX = float(np.finfo(np.float32).max)
+
+
+def _finite32(v: np.ndarray) -> np.ndarray:
+    return np.isfinite(v) & (np.abs(v.astype(np.float64)) <= F32_MAX)
+
+
 def check_finite(name: str, x, fix: str) -> None:
     v = _numbers(name, x)
-    if v is not None and not np.all(np.isfinite(v)):
-        raise JaxpixError(f"{name} must be finite, got {_fmt(v, np.isfinite(v))}; {fix}")
+    if v is not None and not np.all(_finite32(v)):
+        past = " (past float32's range)" if np.all(np.isfinite(v)) else ""
+        raise JaxpixError(f"{name} must be finite, got {_fmt(v, _finite32(v))}{past}; {fix}")
 
 
 def check_range(
@@ -99,7 +110,7 @@ def check_range(
     if v is None:
         return
     v = v.astype(np.float64)
-    ok = np.isfinite(v)
+    ok = _finite32(v)
     ok &= (v > lo) if lo_open else (v >= lo)
     ok &= (v < hi) if hi_open else (v <= hi)
     if not np.all(ok):

@@ -23,11 +23,19 @@ import numpy as np
 from jaxpix.errors import JaxpixError
 
 
+def as_path(what: str, path) -> Path:
+    """``path`` (a string or ``os.PathLike``) as a ``Path``, or a one-line ``JaxpixError``
+    naming ``what`` was expected (pathlib's own error names no argument)."""
+    if not isinstance(path, str | os.PathLike) or path == "":
+        raise JaxpixError(f"{what} must be a path (a string or pathlib.Path), got {path!r:.60}")
+    return Path(path)
+
+
 def check_output_file(path: str | os.PathLike) -> Path:
     """``path`` as a file jaxpix may write: its directory exists and it is not a directory.
     Checked for every output of a command before the first is written, so a bad second path
     leaves no first file behind."""
-    path = Path(path)
+    path = as_path("an output file", path)
     if path.is_dir():
         raise JaxpixError(f"output {str(path)!r} is a directory; give a file path")
     parent = path.parent
@@ -40,7 +48,7 @@ def check_output_file(path: str | os.PathLike) -> Path:
 def check_output_dir(path: str | os.PathLike) -> Path:
     """``path`` as a directory jaxpix may write into: a directory, or nothing yet (not a file).
     Checked before a command's work starts, so a bad ``-o`` costs seconds, not a run."""
-    path = Path(path)
+    path = as_path("an output directory", path)
     if path.exists() and not path.is_dir():
         raise JaxpixError(f"output {str(path)!r} is a file, not a directory; give a directory")
     return path

@@ -21,6 +21,7 @@ from __future__ import annotations
 import abc
 import dataclasses
 import enum
+import numbers
 from pathlib import Path
 from typing import ClassVar
 
@@ -37,7 +38,8 @@ from jaxpix.control import (
     PDController,
     PixelController,
 )
-from jaxpix.errors import JaxpixError, as_enum
+from jaxpix.errors import JaxpixError, as_enum, check_finite
+from jaxpix.files import as_path
 
 
 class GainKind(enum.StrEnum):
@@ -50,6 +52,13 @@ class GainKind(enum.StrEnum):
 
 
 GAIN_KINDS = tuple(k.value for k in GainKind)
+
+
+def _check_camera(camera) -> None:
+    if not isinstance(camera, Camera):
+        raise JaxpixError(
+            f"camera must be a jaxpix.Camera, got {type(camera).__name__}; e.g. jaxpix.Camera()"
+        )
 
 
 class AbstractGain(abc.ABC):
@@ -99,6 +108,8 @@ class SmoothGain(AbstractGain):
 
     @classmethod
     def constant(cls, k: float = PAPER_GAIN, modes: int = 4) -> SmoothGain:
+        if isinstance(modes, bool) or not isinstance(modes, numbers.Integral) or modes < 1:
+            raise JaxpixError(f"modes must be a whole number >= 1, got {modes!r}")
         return cls(jnp.asarray(k, jnp.float32), jnp.zeros((modes, modes)), jnp.ones(3))
 
     def gain_map(self, camera: Camera):
@@ -134,12 +145,17 @@ _INITIAL = {  # the starting point of tuning for each parametrization: the paper
 
 def initial_gain(name: GainKind | str, camera: Camera, k: float = PAPER_GAIN) -> AbstractGain:
     """The starting point of tuning for parametrization ``name``: the paper's gain."""
+    _check_camera(camera)
+    check_finite("k", k, "give the starting gain, e.g. jaxpix.PAPER_GAIN")
     return _INITIAL[as_enum(GainKind, name, "gain parametrization")](camera, k)
 
 
 def gain_name(gain) -> GainKind:
     if not isinstance(gain, AbstractGain):
-        raise JaxpixError(f"not a gain parametrization: {type(gain).__name__}")
+        raise JaxpixError(
+            f"gain must be a jaxpix gain (ScalarGain, PixelMapGain, SmoothGain, PDGain; see "
+            f"initial_gain), got {type(gain).__name__}"
+        )
     return gain.param
 
 
@@ -147,6 +163,12 @@ def save_gain(directory, gain, camera: Camera, step: int = 0, extra: dict | None
     """Store ``gain`` (and what it was tuned for) as an orbax checkpoint in ``directory``."""
     from jaxpix.checkpoints import save_checkpoint
 
+    _check_camera(camera)
+    if extra is not None and not isinstance(extra, dict):
+        raise JaxpixError(f"extra must be a dict of JSON-ready values, got {type(extra).__name__}")
+    reserved = {"kind", "param", "width", "height"} & set(extra or {})
+    if reserved:
+        raise JaxpixError(f"extra may not set {', '.join(sorted(reserved))}: save_gain writes them")
     meta = {
         "kind": "gain",
         "param": gain_name(gain),
@@ -161,6 +183,8 @@ def load_gain(directory, camera: Camera):
     """The gain stored in ``directory``; its image size must equal the camera's."""
     from jaxpix.checkpoints import latest_step, restore_raw
 
+    _check_camera(camera)
+    directory = as_path("a gain's directory", directory)
     nested = Path(directory) / "gain"
     if latest_step(nested) is not None:  # a tuning run's directory, not its gain's
         missing = f"give {str(nested)!r}, where `jaxpix tune` keeps it"

@@ -18,7 +18,7 @@ import numpy as np
 
 from jaxpix.checkpoints import restore_raw, save_checkpoint
 from jaxpix.errors import JaxpixError
-from jaxpix.files import check_output_dir
+from jaxpix.files import as_path, check_output_dir
 from jaxpix.synthesizer import FlowNet, SamplerGrid, SynthConfig, Synthesizer
 
 DEFAULT_CHECKPOINT = Path(__file__).parent / "assets" / "synth-default"
@@ -78,18 +78,27 @@ def _load_cached(directory: str, stamp: tuple) -> tuple[Synthesizer, int, dict]:
     return Synthesizer(config, params), step, meta
 
 
+def _checkpoint_path(directory) -> Path:
+    if directory is None:
+        return DEFAULT_CHECKPOINT
+    if isinstance(directory, Synthesizer):
+        raise JaxpixError(
+            "give a checkpoint directory, not a Synthesizer (it is already loaded: use it as it "
+            "is, e.g. LearnedReference(synth))"
+        )
+    return as_path("a synthesizer checkpoint", directory)
+
+
 def load_synthesizer(directory=None) -> Synthesizer:
     """The synthesizer in ``directory`` (an exported or a training checkpoint), or the shipped
     default when ``directory`` is None. Cached while the directory's files are unchanged:
     loading twice returns the same object, loading after a retrain the new parameters."""
-    path = DEFAULT_CHECKPOINT if directory is None else Path(directory)
-    return _load(str(path.absolute()))[0]
+    return _load(str(_checkpoint_path(directory).absolute()))[0]
 
 
 def checkpoint_info(directory=None) -> dict:
     """The saved config (and training description) of a synthesizer checkpoint."""
-    path = DEFAULT_CHECKPOINT if directory is None else Path(directory)
-    _, step, meta = _load(str(path.absolute()))
+    _, step, meta = _load(str(_checkpoint_path(directory).absolute()))
     return {**meta, "step": step}
 
 
@@ -97,7 +106,9 @@ def export_synthesizer(train_dir, out_dir, *, data: dict | None = None) -> Path:
     """Write the parameters of the newest checkpoint in ``train_dir`` (with its config and,
     optionally, a description of its training data) to ``out_dir`` as a params-only
     checkpoint."""
-    if Path(out_dir).resolve() == Path(train_dir).resolve():
+    as_path("the output directory", out_dir)
+    train_dir = as_path("the checkpoint exported", train_dir)
+    if _checkpoint_path(train_dir).resolve() == Path(out_dir).resolve():
         raise JaxpixError(f"the output {str(out_dir)!r} is the checkpoint exported; give another "
                           "directory")  # fmt: skip
     check_output_dir(out_dir)
@@ -109,6 +120,15 @@ def export_synthesizer(train_dir, out_dir, *, data: dict | None = None) -> Path:
     return Path(out_dir)
 
 
+def _directories(directories) -> list[Path]:
+    if isinstance(directories, str | Path):
+        raise JaxpixError(f"give a list of checkpoint directories, got one: {str(directories)!r}")
+    try:
+        return [_checkpoint_path(d) for d in directories]
+    except TypeError:  # not iterable
+        raise JaxpixError(f"give a list of checkpoint directories, got {directories!r}") from None
+
+
 def average_synthesizers(directories, weights=None) -> Synthesizer:
     """The weight average of trained synthesizers of one architecture (a model soup, or SWA
     over one run's kept checkpoints): every parameter the ``weights``-weighted mean of the
@@ -116,9 +136,7 @@ def average_synthesizers(directories, weights=None) -> Synthesizer:
     the network config, its name included, is the first's. Averaging is only meaningful
     for networks fine-tuned from a common start, where the loss between them stays low;
     nothing here checks that."""
-    if isinstance(directories, str | Path):
-        raise JaxpixError(f"give a list of checkpoint directories, got one: {str(directories)!r}")
-    dirs = [Path(d) for d in directories]
+    dirs = _directories(directories)
     if len(dirs) < 2:
         raise JaxpixError(f"averaging needs at least two checkpoints, got {len(dirs)}")
     seen = {}
@@ -165,8 +183,10 @@ def export_average(directories, out_dir, weights=None) -> Path:
     checkpoint (an export there is replaced, as by ``export_synthesizer``), its config
     recording each source (path, step) and weight, and the sources' training stream where
     they share one (what the analyses read the trained s̄ range from)."""
-    dirs = [Path(d).resolve() for d in directories]
-    out = Path(out_dir).resolve()  # resolved: a path through .. or a link is still the same
+    dirs = [d.resolve() for d in _directories(directories)]
+    out = as_path(
+        "the output directory", out_dir
+    ).resolve()  # resolved: a path through .. or a link is still the same
     if out in dirs:
         raise JaxpixError(f"the output {str(out)!r} is one of the checkpoints averaged; give "
                           "another directory")  # fmt: skip

@@ -91,6 +91,11 @@ class LearnedReference(AbstractReference):
         object.__setattr__(self, "background", src)
 
     def check(self, camera: Camera) -> LearnedReference:
+        if not isinstance(self.synth, Synthesizer):
+            raise JaxpixError(
+                f"LearnedReference takes a Synthesizer, got {type(self.synth).__name__}; load "
+                "one with jaxpix.load_synthesizer(DIR), or make_reference('learned', DIR)"
+            )
         check_range("s0", self.s0, 0.0, lo_open=True, fix="give the background spacing in metres")
         self.synth.check(camera)
         return self

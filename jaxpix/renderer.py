@@ -26,6 +26,7 @@ import functools
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jaxtyping import Array, Float
 
 from jaxpix.camera import Camera
@@ -361,6 +362,9 @@ def _draw_boxes(image, rows, cols, weight, colour):
 def render_background(camera: Camera, street: Street, position=0.0) -> Image:
     """The street without the leading car (the paper's y0), seen from ``position`` metres
     along it."""
+    _check_camera(camera)
+    _check_street(street)
+    _check_number("position", position, "vmap render_background over several positions")
     check_finite("position", position, "give the follower's travelled distance in metres")
     # A row vector of columns and a column vector of rows: every per-pixel quantity keeps
     # only the axes it depends on (the ground's depth and its textures are per row), and
@@ -393,28 +397,49 @@ def leader_coverage(camera: Camera, leader: Leader, spacing) -> Float[Array, "P 
     return jax.vmap(lambda g: quad_coverage(camera, g))(quads.geom)
 
 
-def _check(camera, street, leader, spacing, position):
+def _check_camera(camera) -> None:
     if not isinstance(camera, Camera):
         raise JaxpixError(f"camera must be a jaxpix.Camera, got {type(camera).__name__}")
     camera.check()
-    if leader is not None and not isinstance(leader, Leader):
-        raise JaxpixError(
-            f"leader must be a jaxpix.Leader (jaxpix.get_leader('red')) or None, got "
-            f"{type(leader).__name__}"
-        )
-    if leader is not None:
-        leader.check()
+
+
+def _check_street(street) -> None:
     if not isinstance(street, Street):
         raise JaxpixError(
             f"street must be a Street (see jaxpix.get_street), got {type(street).__name__}"
         )
-    check_range(
-        "spacing",
-        spacing,
-        0.0,
-        lo_open=True,
-        fix="give the distance to the leader's rear in metres, or leader=None for no car",
-    )
+
+
+def _check_leader(leader, none_ok: bool = True) -> None:
+    if leader is None and none_ok:
+        return
+    if not isinstance(leader, Leader):
+        raise JaxpixError(
+            "leader must be a jaxpix.Leader (jaxpix.get_leader('red'))"
+            f"{' or None' if none_ok else ''}, got {type(leader).__name__}"
+        )
+    leader.check()
+
+
+def _check_number(name: str, x, fix: str) -> None:
+    if np.ndim(x) != 0:  # static: holds under jit, where a vmapped value is one number too
+        raise JaxpixError(f"{name} must be one number, got shape {np.shape(x)}; {fix}")
+
+
+def _check(camera, street, leader, spacing, position):
+    _check_camera(camera)
+    _check_leader(leader)
+    _check_street(street)
+    _check_number("position", position, "vmap render over several positions")
+    if leader is not None:  # without a car the spacing is unused (None, from the CLI's "none")
+        _check_number("spacing", spacing, "vmap render over several spacings")
+        check_range(
+            "spacing",
+            spacing,
+            0.0,
+            lo_open=True,
+            fix="give the distance to the leader's rear in metres, or leader=None for no car",
+        )
     check_finite("position", position, "give the follower's travelled distance in metres")
 
 
@@ -424,8 +449,17 @@ def draw_leader(
     """The car at ``spacing`` drawn over a rendered ``background``: ``(image, silhouette)``.
     One background serves several spacings (the camera image and the oracle reference at the
     same position differ only by where the car is)."""
+    _check_camera(camera)
+    _check_leader(leader, none_ok=False)
+    _check_number("spacing", spacing, "vmap draw_leader over several spacings")
     check_range("spacing", spacing, 0.0, lo_open=True, fix="give the distance to the leader's "
                 "rear in metres")  # fmt: skip
+    if np.shape(background) != camera.shape:
+        raise JaxpixError(
+            f"background must be the camera's image, shape {camera.shape}, got "
+            f"{np.shape(background)}; render it with render_background(camera, street)"
+        )
+    check_range("background", background, 0.0, 1.0, fix="give RGB values in [0, 1]")
     quads = leader_quads(leader, jnp.maximum(spacing, camera.near))
     stack = jax.vmap(lambda g: quad_coverage(camera, g))(quads.geom)
     # one split, not an index per use: the reverse pass of each index was a pad to the whole

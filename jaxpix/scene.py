@@ -17,6 +17,7 @@ from __future__ import annotations
 import colorsys
 import dataclasses
 import enum
+import numbers
 
 import jax.numpy as jnp
 import numpy as np
@@ -91,6 +92,12 @@ def get_leader(colour: str | Leader | None = "red", **size) -> Leader | None:
     if key not in LEADER_COLOURS:
         raise JaxpixError(
             f"unknown leader colour {colour!r}; use one of {', '.join(LEADER_COLOURS)}"
+        )
+    unknown = sorted(set(size) - {"width", "height", "length"})
+    if unknown:
+        raise JaxpixError(
+            f"a leader has no {unknown[0]!r}; give width, height or length (metres), and the "
+            "colour by name as the first argument"
         )
     return Leader(colour=LEADER_COLOURS[key], **size)
 
@@ -435,9 +442,15 @@ def _block_colours(rng, facade) -> np.ndarray:
 def make_street(seed: int, style: str | None = None) -> Street:
     """A street drawn from ``seed`` (numpy's generator, so it is the same on every machine).
     ``style`` picks one of the presets' ranges; by default the seed picks the style too."""
-    if isinstance(seed, bool) or not 0 <= int(seed) < 2**63:
+    if (
+        isinstance(seed, bool)
+        or not isinstance(seed, numbers.Integral | np.integer)
+        or not 0 <= int(seed) < 2**63
+    ):
         raise JaxpixError(f"a street seed must be a whole number >= 0, got {seed!r}")
     rng = np.random.default_rng(int(seed))
+    if style is not None and not isinstance(style, str):
+        raise JaxpixError(f"street style must be a name, got {style!r}")
     if style is None:
         style = list(_STYLES)[int(rng.integers(len(_STYLES)))]
     if style not in _STYLES:

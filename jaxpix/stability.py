@@ -24,7 +24,7 @@ from tqdm.auto import tqdm
 
 from jaxpix.closedloop import SimConfig, Trajectory, check_inputs, simulate
 from jaxpix.dynamics import CarFollowing, InitialState, check_initial
-from jaxpix.errors import JaxpixError, check_range, concrete
+from jaxpix.errors import JaxpixError, check_finite, check_range, concrete, real
 from jaxpix.utils import nearest_root  # noqa: F401 (re-exported: its home was here)
 
 
@@ -110,7 +110,8 @@ def initial_grid(dynamics, x2_range, x3_range, grid=(21, 21), x1=0.0, position=0
             "build one with jaxpix.plant('road')"
         )
     if not (
-        len(grid) == 2
+        isinstance(grid, tuple | list)
+        and len(grid) == 2
         and all(isinstance(n, numbers.Integral) and not isinstance(n, bool) for n in grid)
     ):
         raise JaxpixError(f"grid must be two whole numbers (n2, n3), got {grid!r}")
@@ -119,13 +120,17 @@ def initial_grid(dynamics, x2_range, x3_range, grid=(21, 21), x1=0.0, position=0
         raise JaxpixError(f"grid must be at least 1x1, got {n2}x{n3}")
     for name, r in (("x2", x2_range), ("x3", x3_range)):
         if (
-            len(r) != 2
+            not isinstance(r, tuple | list | np.ndarray)
+            or len(r) != 2
             or not all(concrete(v) is not None and np.shape(v) == () for v in r)
             or not all(math.isfinite(v) for v in r)
         ):
-            raise JaxpixError(f"{name} range must be two finite numbers, got {tuple(r)}")
+            raise JaxpixError(f"{name} range must be two finite numbers, got {r!r}")
+    check_finite("x1", x1, "give the leader's speed below v̄ in m/s")
+    check_finite("position", position, "give the follower's start along the street in metres")
     g2, g3 = np.meshgrid(np.linspace(*x2_range, n2), np.linspace(*x3_range, n3), indexing="ij")
-    sbar, vbar = float(dynamics.sbar), float(dynamics.vbar)
+    sbar = real("the plant's sbar", dynamics.sbar, "initial_grid takes one plant")
+    vbar = real("the plant's vbar", dynamics.vbar, "initial_grid takes one plant")
     spacing = sbar - g2.ravel()
     if (spacing <= 0).any():
         raise JaxpixError(
@@ -180,8 +185,9 @@ def sweep(
     by the device count (the last call is padded)."""
     config = SimConfig() if config is None else config
     check_summary_settings(tail, band)
-    if isinstance(chunk, bool) or not (isinstance(chunk, int) and chunk >= 1):
+    if isinstance(chunk, bool) or not (isinstance(chunk, numbers.Integral) and chunk >= 1):
         raise JaxpixError(f"chunk must be an integer >= 1 runs per device, got {chunk!r}")
+    chunk = int(chunk)
     rows = _as_rows(inits)
     devices = jax.devices()
     mesh = Mesh(np.asarray(devices), ("ic",))

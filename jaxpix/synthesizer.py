@@ -32,6 +32,7 @@ from __future__ import annotations
 import dataclasses
 import enum
 import math
+import numbers
 
 import flax.linen as nn
 import jax
@@ -89,10 +90,25 @@ class SynthConfig:
 
     def __post_init__(self):
         object.__setattr__(self, "grid", as_enum(SamplerGrid, self.grid, "sampler grid"))
+        whole = lambda v: isinstance(v, numbers.Integral) and not isinstance(v, bool)  # noqa: E731
+        real = lambda v: isinstance(v, numbers.Real) and not isinstance(v, bool)  # noqa: E731
+        if not whole(self.size):
+            raise JaxpixError(
+                f"synthesizer size must be a whole number of pixels, got {self.size!r}"
+            )
+        if not (real(self.width_mult) and math.isfinite(self.width_mult)):
+            raise JaxpixError(f"width_mult must be a finite number > 0, got {self.width_mult!r}")
+        # numpy scalars made Python numbers: the config is static and goes into JSON
+        object.__setattr__(self, "size", int(self.size))
+        object.__setattr__(self, "width_mult", float(self.width_mult))
+        if whole(self.max_width):
+            object.__setattr__(self, "max_width", int(self.max_width))
+        if real(self.flow_deadzone):
+            object.__setattr__(self, "flow_deadzone", float(self.flow_deadzone))
         if self.size < 4 or self.size & (self.size - 1):
             raise JaxpixError(f"synthesizer size must be a power of two >= 4, got {self.size}")
-        if not self.width_mult > 0:
-            raise JaxpixError(f"width_mult must be > 0, got {self.width_mult}")
+        if not 0 < self.width_mult <= 64:
+            raise JaxpixError(f"width_mult must lie in (0, 64], got {self.width_mult}")
         if self.max_width is not None and not (
             isinstance(self.max_width, int) and self.max_width >= 2
         ):
@@ -329,6 +345,16 @@ class Synthesizer:
     @classmethod
     def init(cls, config: SynthConfig, key) -> Synthesizer:
         """A fresh, untrained synthesizer: ``FlowNet(config)``'s parameters from PRNG ``key``."""
+        if not isinstance(config, SynthConfig):
+            raise JaxpixError(
+                f"config must be a SynthConfig (e.g. SynthConfig() or SynthConfig.paper()), got "
+                f"{config!r:.40}"
+            )
+        if not (
+            isinstance(key, jax.Array) and jax.dtypes.issubdtype(key.dtype, jax.dtypes.prng_key)
+        ):
+            if not (isinstance(key, jax.Array) and key.dtype == jnp.uint32 and key.shape == (2,)):
+                raise JaxpixError(f"key must be a PRNG key, jax.random.key(seed), got {key!r:.40}")
         if config.flow_deadzone:
             raise JaxpixError(
                 "a fresh network with a flow dead zone cannot train (its flow starts at zero, "
@@ -359,6 +385,12 @@ class Synthesizer:
             raise JaxpixError(
                 f"the synthesizer takes {'a batch of ' if batched else ''}images of shape "
                 f"{want} (H x W x 3, values in [0, 1]), got {shape}"
+            )
+        want_sbar = shape[:1] if batched else ()
+        if tuple(np.shape(sbar)) != want_sbar:
+            raise JaxpixError(
+                f"sbar must have one value per image, shape {want_sbar}, got {np.shape(sbar)}"
+                + ("; vmap the synthesizer over several s̄" if not batched else "")
             )
         check_range("sbar", sbar, 0.0, lo_open=True, fix="give the desired spacing in metres")
         check_range("image", images, 0.0, 1.0, fix="give RGB values in [0, 1] (not 0-255)")

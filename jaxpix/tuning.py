@@ -25,6 +25,7 @@ import functools
 import json
 import math
 import numbers
+from collections.abc import Sequence
 from pathlib import Path
 
 import jax
@@ -39,8 +40,11 @@ from jaxpix.camera import Camera
 from jaxpix.closedloop import Mode, SimConfig, check_inputs, simulate
 from jaxpix.control import PAPER_GAIN, ErrorKind
 from jaxpix.dynamics import CarFollowing, InitialState
-from jaxpix.errors import JaxpixError, as_enum, check_finite, check_range, concrete
+from jaxpix.errors import JaxpixError, as_enum, check_finite, check_range, concrete, real
+from jaxpix.files import check_output_dir
+from jaxpix.gains import gain_name
 from jaxpix.layers import Autodiff
+from jaxpix.reference import AbstractReference
 from jaxpix.scene import Scene, get_leader, get_street, stack
 from jaxpix.stability import summarize
 
@@ -95,12 +99,22 @@ def make_episodes(streets, colours, sbars, n: int, key, *, x2_range=(-6.0, 4.0),
     if isinstance(n, bool) or not isinstance(n, numbers.Integral) or n < 1:
         raise JaxpixError(f"need a whole number of episodes, at least one, got {n!r}")
     for what, names in (("streets", streets), ("colours", colours), ("sbars", sbars)):
-        if isinstance(names, str) or len(names) == 0:
-            raise JaxpixError(f"{what} must be a non-empty sequence, got {names!r}")
+        if isinstance(names, str) or not isinstance(names, Sequence | np.ndarray) or not len(names):
+            raise JaxpixError(f"{what} must be a non-empty list, got {names!r}")
     check_range("sbars", sbars, 0.0, lo_open=True, fix="give metres > 0")
     for what, rng in (("x2_range", x2_range), ("x3_range", x3_range)):
         check_finite(what, rng, "give two finite numbers, low and high")
-    k1, k2, k3, k4, k5, k6 = jax.random.split(key, 6)
+        if np.shape(rng) != (2,) or not rng[0] <= rng[1]:
+            raise JaxpixError(f"{what} must be (low, high) with low <= high, got {rng!r}")
+    if min(float(v) for v in sbars) - x2_range[1] <= 1.5:
+        raise JaxpixError(
+            f"the closest start s̄ - x2 = {min(float(v) for v in sbars) - x2_range[1]:g} m is "
+            "within 1.5 m; lower x2_range's high end"
+        )
+    try:
+        k1, k2, k3, k4, k5, k6 = jax.random.split(key, 6)
+    except (TypeError, ValueError):
+        raise JaxpixError(f"key must be a PRNG key, jax.random.key(seed), got {key!r}") from None
     si = np.asarray(jax.random.randint(k1, (n,), 0, len(streets)))
     ci = np.asarray(jax.random.randint(k2, (n,), 0, len(colours)))
     bi = np.asarray(jax.random.randint(k3, (n,), 0, len(sbars)))
@@ -108,9 +122,11 @@ def make_episodes(streets, colours, sbars, n: int, key, *, x2_range=(-6.0, 4.0),
     x2 = np.asarray(jax.random.uniform(k4, (n,), minval=x2_range[0], maxval=x2_range[1]))
     x3 = np.asarray(jax.random.uniform(k5, (n,), minval=x3_range[0], maxval=x3_range[1]))
     pos = np.asarray(jax.random.uniform(k6, (n,), maxval=300.0))
-    if np.any(sb - x2 <= 1.5):
-        raise JaxpixError("an initial spacing s̄ - x2 is within 1.5 m; shrink x2_range")
-    vbar = float(dyn.vbar)
+    if not isinstance(dyn, CarFollowing):
+        raise JaxpixError(f"dyn must be a jaxpix.CarFollowing, got {type(dyn).__name__}")
+    vbar = real("the plant's vbar", dyn.vbar, "make_episodes takes one plant")
+    if any(c is None or str(c).strip().lower() == "none" for c in colours):
+        raise JaxpixError("an episode needs a leading car; give colours by name, not None")
     return Episodes(
         street=stack([get_street(streets[i]) for i in si]),
         leader=stack([get_leader(colours[i]) for i in ci]),
@@ -150,8 +166,36 @@ def _terms(gain, camera, episodes, reference, sim: SimConfig, cost: CostConfig, 
     return jnp.mean(terms, axis=0), trajs
 
 
+def check_tuning_args(gain, camera, episodes, reference, sim, cost, dyn, options=None):
+    """Types of what ``tune``, ``evaluate`` and ``closed_loop_cost`` take (``episodes``: a
+    list of Episodes), each refused in one line before any work."""
+    gain_name(gain)
+    if not isinstance(camera, Camera):
+        raise JaxpixError(f"camera must be a jaxpix.Camera, got {type(camera).__name__}")
+    for ep in episodes:
+        if not isinstance(ep, Episodes):
+            raise JaxpixError(
+                f"episodes must be jaxpix.Episodes (make_episodes(...)), got {type(ep).__name__}"
+            )
+    if not isinstance(reference, AbstractReference):
+        raise JaxpixError(
+            "reference must be an AbstractReference (OracleReference(), LearnedReference(synth)"
+            f"), got {type(reference).__name__}"
+        )
+    kinds = (("sim", sim, SimConfig), ("cost", cost, CostConfig), ("dyn", dyn, CarFollowing),
+             ("options", options, TuneOptions))  # fmt: skip
+    for name, value, cls in kinds:
+        if value is not None and not isinstance(value, cls):
+            raise JaxpixError(f"{name} must be a jaxpix.{cls.__name__}, got {type(value).__name__}")
+    if sim is None:
+        raise JaxpixError("sim must be a jaxpix.SimConfig, got None")
+
+
 def closed_loop_cost(gain, camera, episodes, reference, sim, cost, dyn=None):
     """The mean cost over ``episodes`` (jittable, differentiable in ``gain``)."""
+    check_tuning_args(gain, camera, [episodes], reference, sim, cost, dyn)
+    if cost is None:
+        raise JaxpixError("cost must be a jaxpix.CostConfig, got None; e.g. CostConfig()")
     dyn = CarFollowing() if dyn is None else dyn
     check_episodes(episodes, dyn)
     terms, _ = _terms(gain, camera, episodes, reference, sim, cost, dyn)
@@ -162,6 +206,9 @@ def autodiff_for(gain, autodiff: Autodiff | str | None = None, sim: SimConfig | 
     """The differentiation mode (``Autodiff``) for tuning ``gain`` under ``sim``:
     ``autodiff`` itself, or for ``None`` forward mode up to ``FORWARD_MAX_PARAMS`` parameters
     and reverse mode above. The continuous mode's diffrax solve takes reverse mode only."""
+    gain_name(gain)
+    if sim is not None and not isinstance(sim, SimConfig):
+        raise JaxpixError(f"sim must be a jaxpix.SimConfig or None, got {type(sim).__name__}")
     continuous = sim is not None and sim.mode is Mode.CONTINUOUS
     n = sum(int(np.size(leaf)) for leaf in jax.tree_util.tree_leaves(gain))
     if autodiff is not None:
@@ -184,6 +231,14 @@ def forward_value_and_grad(fn, x):
     """``jax.value_and_grad(fn)(x)`` in forward mode: one ``jax.jvp`` per parameter of the
     pytree ``x``, vmapped over the basis directions (the value is computed once). ``fn``
     returns a scalar."""
+    if not callable(fn):
+        raise JaxpixError(f"fn must be a function of x, got {type(fn).__name__}")
+    for leaf in jax.tree_util.tree_leaves(x):
+        if not jnp.issubdtype(jnp.result_type(leaf), jnp.floating) or isinstance(leaf, bool):
+            raise JaxpixError(
+                f"forward_value_and_grad differentiates floating-point leaves, got {leaf!r:.40}; "
+                "give floats (3.0, not 3)"
+            )
     flat, unravel = ravel_pytree(x)
     f = lambda v: fn(unravel(v))  # noqa: E731
     out = jax.eval_shape(f, flat)
@@ -261,7 +316,12 @@ class TuneOptions:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, numbers.Integral) or v < 1:
                 raise JaxpixError(f"{name} must be a whole number >= 1, got {v!r}")
-        if not (math.isfinite(self.lr) and self.lr > 0):
+        if not (
+            isinstance(self.lr, numbers.Real)
+            and not isinstance(self.lr, bool)
+            and math.isfinite(self.lr)
+            and self.lr > 0
+        ):
             raise JaxpixError(f"the learning rate must be a positive number, got {self.lr}")
 
 
@@ -309,6 +369,9 @@ def tune(
             raise TypeError(f"tune() got an unexpected keyword argument {unknown[0]!r}")
         names = ", ".join(f"{k}=" for k in moved)
         raise JaxpixError(f"tune({names}...) moved into options=TuneOptions({names}...)")
+    check_tuning_args(gain, camera, [train, val], reference, sim, cost, dyn, options)
+    if state_dir is not None:
+        check_output_dir(state_dir)
     cost, dyn, opts = cost or CostConfig(), dyn or CarFollowing(), options or TuneOptions()
     scene = Scene(camera, get_street("downtown"), get_leader("red"))
     for ep in (train, val):  # both sets' starts, on the settings every episode shares
@@ -458,6 +521,7 @@ def diagnose(gain, camera, episodes, reference, sim, cost, dyn,
 
 def evaluate(gain, camera, episodes, *, reference, sim, cost=None, dyn=None) -> dict:
     """Cost and closed-loop figures (means over the batch; collisions counted)."""
+    check_tuning_args(gain, camera, [episodes], reference, sim, cost, dyn)
     cost = cost or CostConfig()
     dyn = dyn or CarFollowing()
     check_episodes(episodes, dyn)

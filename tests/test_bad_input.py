@@ -12,11 +12,13 @@ from __future__ import annotations
 import argparse
 import contextlib
 import io
+import json
 import os
 import tempfile
 from pathlib import Path
 
 import jax
+import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -345,6 +347,63 @@ def _api_cases():
          "do not broadcast"),
         ("a gain of another size", lambda: jp.force_error(4000.0, jnp.ones((4, 4, 3)), y),
          "force_error's gain and e have shapes 4x4x3, 64x64x3"),
+        # the third reviewer's probe: silent NaN or wrong results first
+        ("a zero field of view", lambda: render_background(jp.Camera(16, 16, fov_deg=0.0), st),
+         "camera fov_deg must lie in (0, 180)"),
+        ("a 0-255 background", lambda: draw_leader(cam, ld, 10.0, bg * 255), "background must"),
+        ("a background of another size", lambda: draw_leader(cam, ld, 10.0, y), "background must"),
+        ("reversed x2 range", lambda: jp.make_episodes(["downtown"], ["red"], [10.0], 2, key,
+                                                       x2_range=(4.0, -6.0), dyn=dyn),
+         "x2_range must be (low, high)"),
+        ("a start within 1.5 m", lambda: jp.make_episodes(["downtown"], ["red"], [3.0], 2, key,
+                                                          dyn=dyn), "within 1.5 m"),
+        ("a float32 overflow", lambda: jp.PixelController(1e39).check(cam), "past float32"),
+        ("a fractional street seed", lambda: jp.make_street(1.5), "a street seed must be a whole"),
+        ("a gain's kind in extra", lambda: jp.save_gain("unused", jp.initial_gain("scalar", cam),
+                                                        cam, extra={"kind": "x"}),
+         "extra may not set kind"),
+        ("feedforward as text", lambda: jp.plant("road", feedforward="no"), "feedforward must be"),
+        ("an int for a key", lambda: jp.make_episodes(["downtown"], ["red"], [10.0], 2, 0,
+                                                      dyn=dyn), "key must be a PRNG key"),
+        ("one s̄ for a list", lambda: jp.make_episodes(["downtown"], ["red"], 10.0, 2, key,
+                                                      dyn=dyn), "sbars must be a non-empty list"),
+        ("a path for a reference", lambda: jp.simulate(scene, dyn, ctrl, one, config=sim,
+                                                       reference=jp.LearnedReference("ck")),
+         "LearnedReference takes a Synthesizer"),
+        ("a Synthesizer for a checkpoint", lambda: jp.make_reference("learned", synth),
+         "not a Synthesizer"),
+        ("a number for a path", lambda: jp.load_synthesizer(123), "must be a path"),
+        ("a step that is not there", lambda: jp.verify_checkpoint(jp.DEFAULT_CHECKPOINT, 999),
+         "no checkpoint step 999"),
+        ("a fractional step", lambda: jp.verify_checkpoint(jp.DEFAULT_CHECKPOINT, 1.7),
+         "a checkpoint step must be a whole number"),
+        ("a number for a gain", lambda: jp.tune(983.0, cam, None, None, sim=sim,
+                                                reference=jp.OracleReference()),
+         "gain must be a jaxpix gain"),
+        ("no episodes to tune", lambda: jp.tune(jp.initial_gain("scalar", cam), cam, None, None,
+                                                 reference=None, sim=sim),
+         "episodes must be jaxpix.Episodes"),
+        ("a batch of plants", lambda: jp.simulate(scene, jp.plant("road", sbar=np.ones(2) * 10),
+                                                  ctrl, one, config=sim),
+         "the plant's sbar must be one number here"),
+        ("a misspelt override", lambda: jp.plant("road", s_bar=5.0),
+         "plant has no parameter 's_bar'"),
+        ("one s̄ for a batch", lambda: synth.batch(jnp.stack([y, y]), 10.0),
+         "sbar must have one value per image, shape (2,)"),
+        ("an int key to init", lambda: jp.Synthesizer.init(jp.SynthConfig(size=8), 0),
+         "key must be a PRNG key"),
+        ("a float size", lambda: jp.SynthConfig(size=64.0), "size must be a whole number"),
+        ("spacings to render", lambda: jp.render(cam, st, ld, jnp.array([10.0, 12.0])),
+         "spacing must be one number"),
+        ("an InitialState to observe", lambda: jp.observe(scene, dyn, jp.OracleReference(), one,
+                                                          0.0, 0.1), "x must be the error state"),
+        ("no profile spec", lambda: jp.dynamics.parse_profile(None), "must be text"),
+        ("a text learning rate", lambda: jp.TuneOptions(lr="0.1"), "learning rate must be"),
+        ("one number for a grid", lambda: jp.initial_grid(dyn, (-1, 1), (0, 1), grid=21),
+         "grid must be two whole numbers"),
+        ("an unknown car part", lambda: jp.get_leader("red", wheels=4), "a leader has no 'wheels'"),
+        ("an int to differentiate", lambda: jp.forward_value_and_grad(lambda v: v * v, 3),
+         "floating-point leaves"),
     ]  # fmt: skip
 
 
@@ -361,3 +420,18 @@ def test_api_misuse_is_refused_in_one_line():
     # a JAX scalar where a float goes is fine (made a float: the config stays hashable)
     cfg = jp.SimConfig(jnp.float32(1.0), 10)
     assert isinstance(cfg.duration, float) and isinstance(cfg.fps, float) and hash(cfg)
+    # numpy scalars where Python numbers go are fine (made Python numbers: static, JSON-ready)
+    assert jp.Camera(16, 16, near=np.float32(0.5)).near == 0.5
+    sc = jp.SynthConfig(size=np.int64(8), max_width=np.int64(8), flow_deadzone=np.float32(0.01))
+    assert type(sc.size) is int and type(sc.max_width) is int and hash(sc)
+    assert type(sc.flow_deadzone) is float and json.dumps(sc.to_meta())
+
+
+def test_a_checkpoint_description_that_is_not_json_is_refused_before_saving(tmp_path):
+    import jaxpix as jp
+
+    out = tmp_path / "export"
+    with pytest.raises(jp.JaxpixError, match="must be JSON-ready") as info:
+        jp.export_synthesizer(jp.DEFAULT_CHECKPOINT, out, data={"x": np.float32(1.0)})
+    assert "\n" not in str(info.value)
+    assert not out.exists() or not any(out.iterdir())
