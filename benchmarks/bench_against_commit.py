@@ -71,6 +71,10 @@ def references(renderer):
 
     @struct.dataclass
     class Learned(jp.LearnedReference):
+        def check(self, camera):  # its synth is the revision's class, not jaxpix's own
+            self.synth.check(camera)
+            return self
+
         def observe(self, scene, spacing, sbar, position):
             bg = renderer.render_background(scene.camera, scene.street, position)
             y, _ = renderer.draw_leader(scene.camera, scene.leader, spacing, bg)

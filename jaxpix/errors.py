@@ -117,7 +117,12 @@ def check_range(
         left = "(" if lo_open else "["
         right = ")" if hi_open else "]"
         fix = f"; {fix}" if fix else ""
-        raise JaxpixError(f"{name} must lie in {left}{lo:g}, {hi:g}{right}, got {_fmt(v, ok)}{fix}")
+        past = (
+            " (past float32's range)" if np.all(np.isfinite(v)) and not np.all(_finite32(v)) else ""
+        )
+        raise JaxpixError(
+            f"{name} must lie in {left}{lo:g}, {hi:g}{right}, got {_fmt(v, ok)}{past}{fix}"
+        )
 
 
 def _fmt(v: np.ndarray, ok: np.ndarray) -> str:

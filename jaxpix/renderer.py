@@ -30,7 +30,7 @@ import numpy as np
 from jaxtyping import Array, Float
 
 from jaxpix.camera import Camera
-from jaxpix.errors import JaxpixError, check_finite, check_range
+from jaxpix.errors import JaxpixError, check_finite, check_range, concrete
 from jaxpix.layers import materialize
 from jaxpix.scene import LEADER_LAYERS, Leader, Street, leader_quads
 
@@ -459,7 +459,12 @@ def draw_leader(
             f"background must be the camera's image, shape {camera.shape}, got "
             f"{np.shape(background)}; render it with render_background(camera, street)"
         )
-    check_range("background", background, 0.0, 1.0, fix="give RGB values in [0, 1]")
+    bg = concrete(background)  # a margin: the renderer's own sums may pass 1 by a rounding
+    if bg is not None and bg.size and not (bg.min() >= -1e-3 and bg.max() <= 1.0 + 1e-3):
+        raise JaxpixError(
+            f"background must hold RGB values in [0, 1], got [{bg.min():g}, {bg.max():g}]; "
+            "give an image as render_background makes it (not 0-255)"
+        )
     quads = leader_quads(leader, jnp.maximum(spacing, camera.near))
     stack = jax.vmap(lambda g: quad_coverage(camera, g))(quads.geom)
     # one split, not an index per use: the reverse pass of each index was a pad to the whole

@@ -44,7 +44,7 @@ from jaxpix.errors import JaxpixError, as_enum, check_finite, check_range, concr
 from jaxpix.files import check_output_dir
 from jaxpix.gains import gain_name
 from jaxpix.layers import Autodiff
-from jaxpix.reference import AbstractReference
+from jaxpix.reference import AbstractReference, OracleReference
 from jaxpix.scene import Scene, get_leader, get_street, stack
 from jaxpix.stability import summarize
 
@@ -177,7 +177,7 @@ def check_tuning_args(gain, camera, episodes, reference, sim, cost, dyn, options
             raise JaxpixError(
                 f"episodes must be jaxpix.Episodes (make_episodes(...)), got {type(ep).__name__}"
             )
-    if not isinstance(reference, AbstractReference):
+    if reference is not None and not isinstance(reference, AbstractReference):
         raise JaxpixError(
             "reference must be an AbstractReference (OracleReference(), LearnedReference(synth)"
             f"), got {type(reference).__name__}"
@@ -370,6 +370,7 @@ def tune(
         names = ", ".join(f"{k}=" for k in moved)
         raise JaxpixError(f"tune({names}...) moved into options=TuneOptions({names}...)")
     check_tuning_args(gain, camera, [train, val], reference, sim, cost, dyn, options)
+    reference = OracleReference() if reference is None else reference  # as simulate takes it
     if state_dir is not None:
         check_output_dir(state_dir)
     cost, dyn, opts = cost or CostConfig(), dyn or CarFollowing(), options or TuneOptions()

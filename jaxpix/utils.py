@@ -23,7 +23,8 @@ def stack(items):
         first = str(err).splitlines()[0] if str(err) else type(err).__name__
         raise JaxpixError(
             f"stack needs items of one structure and shape ({first}); "
-            "give cameras of one size and leaves of one shape"
+            "give items whose static settings (a camera's size, a plant's feedforward) agree and "
+            "whose leaves have one shape"
         ) from None
 
 
