@@ -140,6 +140,25 @@ def evaluate_row(name: str, checkpoint, out: Path, oracle: dict, *, quick=False,
         progress=progress,
     )
     control = openloop.control_report(synth, row_dir, quick=quick, progress=progress)
+    res = {
+        "name": name,
+        "checkpoint": str(checkpoint) if checkpoint else "shipped",
+        "step": jp.checkpoint_info(checkpoint)["step"],
+        "fingerprint": fingerprint(checkpoint),
+        "quick": bool(quick),
+        "l1": float(np.mean([r["l1"] for r in img_rows])),
+        "psnr_db": float(np.mean([r["psnr_db"] for r in img_rows])),
+        **control_columns(control),
+    }
+    for sc in SCENARIOS:
+        learned = _fig9(row_dir / f"fig9_{sc}", sc, ("learned",), checkpoint, progress)
+        res[sc] = loop_columns(learned, oracle[sc])
+    return res
+
+
+def control_columns(control: dict) -> dict:
+    """A row's control-curve columns from ``openloop.control_report``'s result: the held-out
+    streets' (red and blue) and the held-out street-and-colour cases', generalized error."""
     held = [
         r for r in control["rows"] if r["split"] == "held-out street" and r["kind"] == "generalized"
     ]
@@ -149,14 +168,7 @@ def evaluate_row(name: str, checkpoint, out: Path, oracle: dict, *, quick=False,
         if r["split"] == "held-out street and colour" and r["kind"] == "generalized"
     ]
     worst = lambda sel, k: openloop.worst(r[k] for r in sel)  # noqa: E731
-    res = {
-        "name": name,
-        "checkpoint": str(checkpoint) if checkpoint else "shipped",
-        "step": jp.checkpoint_info(checkpoint)["step"],
-        "fingerprint": fingerprint(checkpoint),
-        "quick": bool(quick),
-        "l1": float(np.mean([r["l1"] for r in img_rows])),
-        "psnr_db": float(np.mean([r["psnr_db"] for r in img_rows])),
+    return {
         "max_du_heldout_N": worst(held, "max_du_N"),
         "max_du_saturated_heldout_N": worst(held, "max_du_saturated_N"),
         "rms_du_heldout_N": float(np.sqrt(np.mean([r["rms_du_N"] ** 2 for r in held]))),
@@ -171,10 +183,6 @@ def evaluate_row(name: str, checkpoint, out: Path, oracle: dict, *, quick=False,
         "eps2_s10_N": control["eps2_s10_N"],
         "targets": control["targets"],
     }
-    for sc in SCENARIOS:
-        learned = _fig9(row_dir / f"fig9_{sc}", sc, ("learned",), checkpoint, progress)
-        res[sc] = loop_columns(learned, oracle[sc])
-    return res
 
 
 COLUMNS = (
