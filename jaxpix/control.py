@@ -82,6 +82,9 @@ def _pixel_abs_jvp(width, primals, tangents):
 
 def _broadcast(what: str, fix: str, *arrays) -> None:
     """A one-line error for arrays whose shapes (static, also under jit) cannot combine."""
+    for a in arrays:
+        if isinstance(a, str | bytes | list | tuple) or a is None:
+            raise JaxpixError(f"{what} must be arrays, got a {type(a).__name__}; {fix}")
     shapes = [np.shape(a) for a in arrays]
     try:
         np.broadcast_shapes(*shapes)

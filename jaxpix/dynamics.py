@@ -109,7 +109,7 @@ class LeaderProfile:
     @classmethod
     def cruise(cls, throttle: float = 0.2) -> LeaderProfile:
         """The constant cruise throttle from t = 0 (eq. (1) exactly when it is the plant's)."""
-        return cls((0.0,), (throttle,), (0.0,))
+        return cls((0.0,), (throttle,), (0.0,)).check()
 
     @classmethod
     def seed(

@@ -404,6 +404,9 @@ def _api_cases():
         ("an unknown car part", lambda: jp.get_leader("red", wheels=4), "a leader has no 'wheels'"),
         ("an int to differentiate", lambda: jp.forward_value_and_grad(lambda v: v * v, 3),
          "floating-point leaves"),
+        ("lists for images", lambda: jp.error_image("plain", [0.5], [0.5], [0.5]),
+         "must be arrays, got a list"),
+        ("a throttle of 2", lambda: jp.LeaderProfile.cruise(2.0), "throttle must lie in [0, 1]"),
     ]  # fmt: skip
 
 
