@@ -465,6 +465,12 @@ def draw_leader(
             f"background must hold RGB values in [0, 1], got [{bg.min():g}, {bg.max():g}]; "
             "give an image as render_background makes it (not 0-255)"
         )
+    return _draw_leader(camera, leader, spacing, background)
+
+
+def _draw_leader(camera, leader, spacing, background):
+    """``draw_leader`` without its checks, for a background this module just rendered (the
+    checks would copy it to the host in an eager call)."""
     quads = leader_quads(leader, jnp.maximum(spacing, camera.near))
     stack = jax.vmap(lambda g: quad_coverage(camera, g))(quads.geom)
     # one split, not an index per use: the reverse pass of each index was a pad to the whole
@@ -507,7 +513,7 @@ def render_layers(
     background = render_background(camera, street, position)
     if leader is None:
         return background, background, jnp.zeros(background.shape[:2], background.dtype)
-    image, silhouette = draw_leader(camera, leader, spacing, background)
+    image, silhouette = _draw_leader(camera, leader, spacing, background)  # checked by _check
     return image, background, silhouette
 
 
