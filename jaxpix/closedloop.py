@@ -40,8 +40,8 @@ from jaxtyping import Array, Bool, Float
 from jaxpix.camera import Camera
 from jaxpix.control import AbstractController, Observation
 from jaxpix.dynamics import CarFollowing, InitialState, check_initial
-from jaxpix.errors import JaxpixError, as_enum
-from jaxpix.reference import AbstractReference, OracleReference
+from jaxpix.errors import JaxpixError, as_enum, check_type
+from jaxpix.reference import AbstractReference, OracleReference, check_reference_type
 from jaxpix.scene import Leader, Scene, Street
 
 
@@ -149,16 +149,15 @@ class Trajectory:
     t_collision: Float[Array, ""]
 
 
+def _check_parts(scene, dynamics, reference) -> None:
+    check_type("scene", scene, Scene, "a jaxpix.Scene(camera, street, leader)")
+    check_type("dynamics", dynamics, CarFollowing, "a jaxpix.CarFollowing (jaxpix.plant('road'))")
+    if reference is not None:
+        check_reference_type(reference)
+
+
 def _check_observe(scene, dynamics, reference, x) -> None:
-    if not isinstance(scene, Scene):
-        raise JaxpixError(f"scene must be a jaxpix.Scene, got {type(scene).__name__}")
-    if not isinstance(dynamics, CarFollowing):
-        raise JaxpixError(f"dynamics must be a jaxpix.CarFollowing, got {type(dynamics).__name__}")
-    if not isinstance(reference, AbstractReference):
-        raise JaxpixError(
-            "reference must be an AbstractReference (OracleReference(), LearnedReference(synth)"
-            f"), got {type(reference).__name__}"
-        )
+    _check_parts(scene, dynamics, reference)
     if isinstance(x, InitialState) or np.shape(x) != (4,):
         got = "an InitialState" if isinstance(x, InitialState) else f"shape {np.shape(x)}"
         raise JaxpixError(
@@ -366,23 +365,13 @@ def _run(scene, dynamics, controller, init, reference, config, leaves, settings)
 def check_inputs(scene, dynamics, controller, init, config, reference=None, solver=None):
     """The checks ``simulate`` runs on concrete inputs (exposed for callers that jit the loop
     themselves, as the sweeps and tuning do)."""
-    if not isinstance(config, SimConfig):
-        raise JaxpixError(f"config must be a SimConfig, got {type(config).__name__}")
-    if not isinstance(controller, AbstractController):
-        raise JaxpixError(
-            f"controller must be an AbstractController (PixelController, PDController, "
-            f"LinearFeedback, ...), got {type(controller).__name__}"
-        )
-    if reference is not None and not isinstance(reference, AbstractReference):
-        raise JaxpixError(
-            f"reference must be an AbstractReference (OracleReference, LearnedReference), "
-            f"got {type(reference).__name__}"
-        )
-    if solver is not None and not isinstance(solver, diffrax.AbstractSolver):
-        raise JaxpixError(
-            f"solver must be a diffrax solver such as diffrax.Tsit5(), got {type(solver).__name__}"
-        )
+    check_type("config", config, SimConfig)
+    what = "an AbstractController (PixelController, PDController, LinearFeedback, ...)"
+    check_type("controller", controller, AbstractController, what)
+    _check_parts(scene, dynamics, reference)
     if solver is not None:
+        what = "a diffrax solver such as diffrax.Tsit5()"
+        check_type("solver", solver, diffrax.AbstractSolver, what)
         try:  # its settings that are not arrays are static arguments of the jitted run
             hash(eqx.partition(solver, eqx.is_array)[1])
         except TypeError as err:
@@ -395,24 +384,12 @@ def check_inputs(scene, dynamics, controller, init, config, reference=None, solv
             f"{type(controller).__name__} carries memory between frames, which needs frames: "
             "use SimConfig(mode='sampled')"
         )
-    if not isinstance(scene, Scene):
-        raise JaxpixError(
-            f"scene must be a jaxpix.Scene(camera, street, leader), got {type(scene).__name__}"
-        )
     for name, value, cls in (("camera", scene.camera, Camera), ("street", scene.street, Street),
                              ("leader", scene.leader, Leader)):  # fmt: skip
         if value is None and name == "leader":
             raise JaxpixError("a closed loop needs a leading car; give the scene a leader, e.g. "
                               "jaxpix.get_leader('red')")  # fmt: skip
-        if not isinstance(value, cls):
-            raise JaxpixError(
-                f"the scene's {name} must be a jaxpix.{cls.__name__}, got {type(value).__name__}"
-            )
-    if not isinstance(dynamics, CarFollowing):
-        raise JaxpixError(
-            f"dynamics must be a jaxpix.CarFollowing (jaxpix.plant('road')), got "
-            f"{type(dynamics).__name__}"
-        )
+        check_type(f"the scene's {name}", value, cls)
     scene.camera.check()
     scene.leader.check()
     dynamics.check()

@@ -27,6 +27,16 @@ def concrete(x) -> np.ndarray | None:
     return v if v.dtype.kind in "biuf" else None
 
 
+def check_type(name: str, value, cls, what: str | None = None) -> None:
+    """A one-line ``JaxpixError`` unless ``value`` is a ``cls``: "``name`` must be ``what``
+    (default: a jaxpix.``cls``), got ``type(value)``"."""
+    if not isinstance(value, cls):
+        if what is None:
+            article = "an" if cls.__name__[0] in "AEIOU" else "a"
+            what = f"{article} jaxpix.{cls.__name__}"
+        raise JaxpixError(f"{name} must be {what}, got {type(value).__name__}")
+
+
 def as_enum(cls, value, what: str):
     """``cls(value)``, or a one-line ``JaxpixError`` naming ``what`` and the valid values."""
     try:

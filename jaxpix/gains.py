@@ -38,7 +38,7 @@ from jaxpix.control import (
     PDController,
     PixelController,
 )
-from jaxpix.errors import JaxpixError, as_enum, check_finite
+from jaxpix.errors import JaxpixError, as_enum, check_finite, check_type
 from jaxpix.files import as_path
 
 
@@ -55,10 +55,7 @@ GAIN_KINDS = tuple(k.value for k in GainKind)
 
 
 def _check_camera(camera) -> None:
-    if not isinstance(camera, Camera):
-        raise JaxpixError(
-            f"camera must be a jaxpix.Camera, got {type(camera).__name__}; e.g. jaxpix.Camera()"
-        )
+    check_type("camera", camera, Camera, "a jaxpix.Camera, e.g. jaxpix.Camera()")
 
 
 class AbstractGain(abc.ABC):

@@ -16,7 +16,7 @@ from flax import struct
 from jaxtyping import Array, Float
 
 from jaxpix.camera import Camera
-from jaxpix.errors import JaxpixError, as_enum, check_range
+from jaxpix.errors import JaxpixError, as_enum, check_range, check_type
 from jaxpix.layers import Autodiff, materialize
 from jaxpix.renderer import draw_leader, render_background
 from jaxpix.scene import Scene
@@ -117,6 +117,12 @@ class LearnedReference(AbstractReference):
         # it in its own fusion, and the two copies could differ in the last bit
         y = materialize(y)
         return y, self.synth(y, sbar), self._y0(y, lambda: bg)
+
+
+def check_reference_type(reference) -> None:
+    """A one-line error unless ``reference`` is an ``AbstractReference``."""
+    what = "an AbstractReference (OracleReference(), LearnedReference(synth))"
+    check_type("reference", reference, AbstractReference, what)
 
 
 class ReferenceKind(enum.StrEnum):

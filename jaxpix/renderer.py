@@ -30,7 +30,7 @@ import numpy as np
 from jaxtyping import Array, Float
 
 from jaxpix.camera import Camera
-from jaxpix.errors import JaxpixError, check_finite, check_range, concrete
+from jaxpix.errors import JaxpixError, check_finite, check_range, check_type, concrete
 from jaxpix.layers import materialize
 from jaxpix.scene import LEADER_LAYERS, Leader, Street, leader_quads
 
@@ -398,16 +398,12 @@ def leader_coverage(camera: Camera, leader: Leader, spacing) -> Float[Array, "P 
 
 
 def _check_camera(camera) -> None:
-    if not isinstance(camera, Camera):
-        raise JaxpixError(f"camera must be a jaxpix.Camera, got {type(camera).__name__}")
+    check_type("camera", camera, Camera, "a jaxpix.Camera, e.g. jaxpix.Camera()")
     camera.check()
 
 
 def _check_street(street) -> None:
-    if not isinstance(street, Street):
-        raise JaxpixError(
-            f"street must be a Street (see jaxpix.get_street), got {type(street).__name__}"
-        )
+    check_type("street", street, Street, "a jaxpix.Street (see jaxpix.get_street)")
 
 
 def _check_leader(leader, none_ok: bool = True) -> None:

@@ -40,11 +40,19 @@ from jaxpix.camera import Camera
 from jaxpix.closedloop import Mode, SimConfig, check_inputs, simulate
 from jaxpix.control import PAPER_GAIN, ErrorKind
 from jaxpix.dynamics import CarFollowing, InitialState
-from jaxpix.errors import JaxpixError, as_enum, check_finite, check_range, concrete, real
+from jaxpix.errors import (
+    JaxpixError,
+    as_enum,
+    check_finite,
+    check_range,
+    check_type,
+    concrete,
+    real,
+)
 from jaxpix.files import check_output_dir
 from jaxpix.gains import gain_name
 from jaxpix.layers import Autodiff
-from jaxpix.reference import AbstractReference, OracleReference
+from jaxpix.reference import OracleReference, check_reference_type
 from jaxpix.scene import Scene, get_leader, get_street, stack
 from jaxpix.stability import summarize
 
@@ -122,8 +130,7 @@ def make_episodes(streets, colours, sbars, n: int, key, *, x2_range=(-6.0, 4.0),
     x2 = np.asarray(jax.random.uniform(k4, (n,), minval=x2_range[0], maxval=x2_range[1]))
     x3 = np.asarray(jax.random.uniform(k5, (n,), minval=x3_range[0], maxval=x3_range[1]))
     pos = np.asarray(jax.random.uniform(k6, (n,), maxval=300.0))
-    if not isinstance(dyn, CarFollowing):
-        raise JaxpixError(f"dyn must be a jaxpix.CarFollowing, got {type(dyn).__name__}")
+    check_type("dyn", dyn, CarFollowing)
     vbar = real("the plant's vbar", dyn.vbar, "make_episodes takes one plant")
     if any(c is None or str(c).strip().lower() == "none" for c in colours):
         raise JaxpixError("an episode needs a leading car; give colours by name, not None")
@@ -170,25 +177,17 @@ def check_tuning_args(gain, camera, episodes, reference, sim, cost, dyn, options
     """Types of what ``tune``, ``evaluate`` and ``closed_loop_cost`` take (``episodes``: a
     list of Episodes), each refused in one line before any work."""
     gain_name(gain)
-    if not isinstance(camera, Camera):
-        raise JaxpixError(f"camera must be a jaxpix.Camera, got {type(camera).__name__}")
+    check_type("camera", camera, Camera)
     for ep in episodes:
-        if not isinstance(ep, Episodes):
-            raise JaxpixError(
-                f"episodes must be jaxpix.Episodes (make_episodes(...)), got {type(ep).__name__}"
-            )
-    if reference is not None and not isinstance(reference, AbstractReference):
-        raise JaxpixError(
-            "reference must be an AbstractReference (OracleReference(), LearnedReference(synth)"
-            f"), got {type(reference).__name__}"
-        )
-    kinds = (("sim", sim, SimConfig), ("cost", cost, CostConfig), ("dyn", dyn, CarFollowing),
+        check_type("episodes", ep, Episodes, "jaxpix.Episodes (make_episodes(...))")
+    if reference is not None:
+        check_reference_type(reference)
+    check_type("sim", sim, SimConfig)
+    kinds = (("cost", cost, CostConfig), ("dyn", dyn, CarFollowing),
              ("options", options, TuneOptions))  # fmt: skip
     for name, value, cls in kinds:
-        if value is not None and not isinstance(value, cls):
-            raise JaxpixError(f"{name} must be a jaxpix.{cls.__name__}, got {type(value).__name__}")
-    if sim is None:
-        raise JaxpixError("sim must be a jaxpix.SimConfig, got None")
+        if value is not None:
+            check_type(name, value, cls)
 
 
 def closed_loop_cost(gain, camera, episodes, reference, sim, cost, dyn=None):
