@@ -33,6 +33,7 @@ def _synth_config(meta: dict, directory) -> SynthConfig:
             grid=meta.get("grid", SamplerGrid.PIXEL_CENTRES),
             max_width=None if meta.get("max_width") is None else int(meta["max_width"]),
             flow_deadzone=float(meta.get("flow_deadzone", 0.0)),
+            skips=bool(meta.get("skips", False)),
         )
     except (KeyError, TypeError, ValueError, JaxpixError):
         raise JaxpixError(

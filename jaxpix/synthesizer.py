@@ -79,7 +79,11 @@ class SynthConfig:
     every pixel whose flow it keeps inside the zone exactly, so the background cannot carry a
     warp too small to see in the image but large in the control error's sum (0: none, the
     paper's head). For fine-tuning a trained network: the zone's derivative is zero, so a
-    fresh network (whose flow starts at zero) would never leave it; pixel-centre grid only."""
+    fresh network (whose flow starts at zero) would never leave it; pixel-centre grid only.
+    ``skips``: U-Net skip connections, each decoder layer above the bottleneck also reading
+    the encoder's features at its input resolution (a deviation from the authors' network,
+    whose decoder sees the image only through the 1 x 1 bottleneck; ``add_skips`` grows a
+    trained network to it, computing the same function)."""
 
     size: int = 64
     width_mult: float = 0.25
@@ -87,6 +91,7 @@ class SynthConfig:
     grid: SamplerGrid = SamplerGrid.PIXEL_CENTRES
     max_width: int | None = None
     flow_deadzone: float = 0.0
+    skips: bool = False
 
     def __post_init__(self):
         object.__setattr__(self, "grid", as_enum(SamplerGrid, self.grid, "sampler grid"))
@@ -118,6 +123,9 @@ class SynthConfig:
                 f"flow_deadzone must be a number in [0, 1) (normalised image coordinates; a "
                 f"pixel is 2 / size), got {self.flow_deadzone!r}"
             )
+        if not isinstance(self.skips, bool | np.bool_):
+            raise JaxpixError(f"skips must be True or False, got {self.skips!r}")
+        object.__setattr__(self, "skips", bool(self.skips))
         if self.flow_deadzone and self.grid is SamplerGrid.AUTHORS:
             raise JaxpixError(
                 "flow_deadzone needs the pixel-centre grid: on the authors' grid zero flow is a "
@@ -135,6 +143,8 @@ class SynthConfig:
             del meta["max_width"]
         if self.flow_deadzone == 0.0:
             del meta["flow_deadzone"]
+        if not self.skips:
+            del meta["skips"]
         return meta
 
     @classmethod
@@ -206,12 +216,17 @@ class FlowNet(nn.Module):
         widths = cfg.widths()
         ad = as_enum(Autodiff, self.autodiff, "autodiff mode")
         x = nn.relu(conv(image, *self._param("enc0", 3, 3, widths[0]), 1, 1, self.fast, ad))
+        features = [x]  # the encoder's output at each resolution, for the skips
         for i in range(cfg.depth):
             w, b = self._param(f"enc{i + 1}", 4, widths[i], widths[i + 1])
             x = nn.relu(down_layer(x, w, b, self.fast, ad))
+            features.append(x)
         x = jnp.concatenate([x, jnp.reshape(sbar, (-1, 1, 1, 1)).astype(x.dtype)], axis=-1)
         cin = widths[-1] + 1
         for i in reversed(range(cfg.depth)):
+            if cfg.skips and i < cfg.depth - 1:  # the bottleneck's input is the encoder's own
+                x = jnp.concatenate([x, features[i + 1]], axis=-1)
+                cin += widths[i + 1]
             w, b = self._param(f"dec{i}", 4, cin, widths[i])
             x = nn.relu(up_layer(x, w, b, self.fast, ad))
             cin = widths[i]
@@ -427,6 +442,8 @@ def widen(synth: Synthesizer, config: SynthConfig, key) -> Synthesizer:
     included, which is blind to a gradient's scale) pulls the copies apart. Same size, grid
     and depth; every width at least the old one."""
     old = synth.config
+    if old.skips or config.skips:
+        raise JaxpixError("widen a network before adding skip connections (add_skips), not after")
     if (config.size, config.grid, config.flow_deadzone) != (
         old.size, old.grid, old.flow_deadzone
     ):  # fmt: skip
@@ -461,6 +478,23 @@ def widen(synth: Synthesizer, config: SynthConfig, key) -> Synthesizer:
             w, b = w[..., prev], b[prev]
         new[f"{name}_w"], new[f"{name}_b"] = jnp.asarray(w), jnp.asarray(b)
     return Synthesizer(config, {"params": new}, synth.autodiff)
+
+
+def add_skips(synth: Synthesizer) -> Synthesizer:
+    """``synth``'s network with U-Net skip connections (``SynthConfig.skips``), computing the
+    same function: each decoder layer's weights on the encoder features it now also reads
+    start at zero, so fine-tuning starts from the trained network and learns how much of the
+    encoder's fine features to use."""
+    old = synth.config
+    if old.skips:
+        raise JaxpixError("this synthesizer already has skip connections; give one without")
+    widths, params = old.widths(), dict(synth.params["params"])
+    for i in range(old.depth - 1):
+        w = np.asarray(params[f"dec{i}_w"])
+        extra = np.zeros(w.shape[:2] + (widths[i + 1],) + w.shape[3:], w.dtype)
+        params[f"dec{i}_w"] = jnp.asarray(np.concatenate([w, extra], axis=2))
+    config = dataclasses.replace(old, skips=True)
+    return Synthesizer(config, {"params": params}, synth.autodiff)
 
 
 _MOVED = {

@@ -414,3 +414,62 @@ def test_flow_deadzone_is_a_soft_threshold_and_copies_inside_it(tmp_path):
     for bad in (-0.1, 1.0, float("nan"), "0.1"):
         with pytest.raises(JaxpixError, match="flow_deadzone"):
             syn.SynthConfig(flow_deadzone=bad)
+
+
+def test_add_skips_keeps_the_function_and_its_skips_learn(tmp_path):
+    """U-Net skips added to a trained network compute the same function (their weights start at
+    zero), get a gradient (so they train), run the same in the fast and plain forms, and are
+    kept in a checkpoint's config."""
+    from jaxpix.checkpoints import save_checkpoint
+    from jaxpix.errors import JaxpixError
+    from jaxpix.pretrained import load_synthesizer
+
+    cfg = syn.SynthConfig(size=16, width_mult=0.25)  # widths 4, 8, 16, 32, 64
+    img = jax.random.uniform(jax.random.key(0), (2, 16, 16, 3))
+    sbar = jnp.array([10.0, 25.0])
+    rng = np.random.default_rng(4)
+    shapes = jax.eval_shape(syn.FlowNet(cfg, fast=False).init, jax.random.key(1), img, sbar)
+    params = jax.tree.map(
+        lambda a: rng.uniform(-1, 1, a.shape).astype(np.float32) / np.sqrt(16 * a.shape[-1]), shapes
+    )
+    small = syn.Synthesizer(cfg, params)
+    skipped = syn.add_skips(small)
+    sk = skipped.config
+    assert sk.skips and sk.to_meta()["skips"] and "skips" not in cfg.to_meta()
+    # dec0..dec2 read their input and the encoder's features at its resolution (8, 16, 32)
+    for i, extra in enumerate([8, 16, 32]):
+        w = skipped.params["params"][f"dec{i}_w"]
+        assert w.shape[2] == params["params"][f"dec{i}_w"].shape[2] + extra
+    assert skipped.params["params"]["dec3_w"].shape == params["params"]["dec3_w"].shape
+    assert syn.count_params(sk) == sum(x.size for x in jax.tree.leaves(skipped.params))
+    plain = syn.FlowNet(sk, fast=False)
+    want = syn.FlowNet(cfg, fast=False).apply(params, img, sbar)
+    np.testing.assert_array_equal(plain.apply(skipped.params, img, sbar), want)
+    assert float(jnp.abs(want).max()) > 0.05
+
+    # the skip weights get a gradient; with them non-zero the fast form equals the plain one,
+    # in value and in its parameter gradient
+    loss = lambda net: lambda p: jnp.mean((net.apply(p, img, sbar) - 0.1) ** 2)  # noqa: E731
+    g = jax.grad(loss(plain))(skipped.params)["params"]["dec0_w"][:, :, 4:]
+    assert float(jnp.abs(g).max()) > 1e-6
+    live = jax.tree.map(lambda a: rng.uniform(-0.3, 0.3, a.shape).astype(np.float32), params)
+    live = syn.add_skips(syn.Synthesizer(cfg, live)).params
+    for i in range(3):  # the skip weights themselves random, not zero
+        w = live["params"][f"dec{i}_w"]
+        live["params"][f"dec{i}_w"] = w.at[:, :, -w.shape[2] // 2 :].set(
+            0.2 * w[:, :, : w.shape[2] // 2]
+        )
+    fast = syn.FlowNet(sk)
+    np.testing.assert_allclose(fast.apply(live, img, sbar), plain.apply(live, img, sbar), atol=1e-5)
+    g_fast, g_plain = jax.grad(loss(fast))(live), jax.grad(loss(plain))(live)
+    for a, b in zip(jax.tree.leaves(g_fast), jax.tree.leaves(g_plain), strict=True):
+        np.testing.assert_allclose(a, b, rtol=1e-3, atol=1e-6)
+
+    save_checkpoint(tmp_path / "s", 1, skipped.params, {**sk.to_meta(), "kind": "params"})
+    assert load_synthesizer(tmp_path / "s").config == sk
+    with pytest.raises(JaxpixError, match="already has skip"):
+        syn.add_skips(skipped)
+    with pytest.raises(JaxpixError, match="before adding skip"):
+        syn.widen(skipped, syn.SynthConfig(size=16, width_mult=0.5), jax.random.key(0))
+    with pytest.raises(JaxpixError, match="skips must be True or False"):
+        syn.SynthConfig(skips="yes")

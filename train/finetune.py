@@ -42,7 +42,7 @@ from jaxpix.pretrained import (
     load_synthesizer,
 )
 from jaxpix.scene import HELDOUT_STREETS
-from jaxpix.synthesizer import SynthConfig, Synthesizer, widen
+from jaxpix.synthesizer import SynthConfig, Synthesizer, add_skips, widen
 from jaxpix.train.objectives import LossConfig, Penalty, loss_terms
 from jaxpix.train.trainer import TrainState, fresh_arrays
 
@@ -100,13 +100,15 @@ def finetune(
     progress: bool = True,
     widen_to: SynthConfig | None = None,
     flow_deadzone: float | None = None,
+    skips: bool = False,
 ) -> dict:
     """Train to ``steps`` updates in total from the synthesizer in ``init`` (default: the
     shipped one), resuming from ``out_dir`` if it holds a checkpoint of the same settings.
     Adam with a cosine decay from ``lr`` to lr / 20 at ``steps``. ``widen_to``: first grow
     the network to that config's widths, computing the same function (``synthesizer.widen``,
     its split drawn from ``seed``). ``flow_deadzone``: train with this soft threshold on the
-    flow (``SynthConfig.flow_deadzone``; None keeps the start's)."""
+    flow (``SynthConfig.flow_deadzone``; None keeps the start's). ``skips``: first add U-Net
+    skip connections (``synthesizer.add_skips``, the same function to start from)."""
     check_stage_args(lr, steps=steps, batch=batch, eval_every=eval_every,
                      checkpoint_every=checkpoint_every)  # fmt: skip
     loss = LossConfig() if loss is None else loss
@@ -119,6 +121,8 @@ def finetune(
     if flow_deadzone is not None:  # after widening, which keeps the start's zone
         deadzone_cfg = dataclasses.replace(start_synth.config, flow_deadzone=float(flow_deadzone))
         start_synth = start_synth.replace(config=deadzone_cfg)
+    if skips:
+        start_synth = add_skips(start_synth)
     cfg = start_synth.config
     stream = StreamConfig(size=cfg.size) if stream is None else stream
     if stream.size != cfg.size:
@@ -295,6 +299,11 @@ def main(argv=None) -> int:
         help="soft threshold on the flow, normalised coordinates (a pixel is 2 / size); "
         "flows inside it copy their pixel exactly (default: the start's)",
     )
+    ap.add_argument(
+        "--skips",
+        action="store_true",
+        help="first add U-Net skip connections (zero-initialised: the same function)",
+    )
     args = ap.parse_args(argv)
 
     def run():
@@ -315,7 +324,7 @@ def main(argv=None) -> int:
                                 near_fraction=args.near_fraction, size=size),
             seed=args.seed,
             checkpoint_every=args.checkpoint_every, eval_every=args.checkpoint_every,
-            widen_to=grown, flow_deadzone=args.flow_deadzone,
+            widen_to=grown, flow_deadzone=args.flow_deadzone, skips=args.skips,
         )  # fmt: skip
 
     return stage_cli("jaxpix.train.finetune", argv, args, run)
