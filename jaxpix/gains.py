@@ -25,6 +25,7 @@ import numbers
 from pathlib import Path
 from typing import ClassVar
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 from flax import struct
@@ -153,6 +154,17 @@ def gain_name(gain) -> GainKind:
             f"gain must be a jaxpix gain (ScalarGain, PixelMapGain, SmoothGain, PDGain; see "
             f"initial_gain), got {type(gain).__name__}"
         )
+    for field in dataclasses.fields(gain):
+        value = getattr(gain, field.name)
+        for leaf in jax.tree_util.tree_leaves(value):
+            if isinstance(leaf, jax.core.Tracer):
+                continue
+            kind = np.asarray(leaf).dtype.kind if not isinstance(leaf, str) else "U"
+            if kind not in "iuf":
+                raise JaxpixError(
+                    f"the {type(gain).__name__}'s {field.name} must be numbers, got {leaf!r:.40}; "
+                    f"e.g. {type(gain).__name__}(jnp.float32(...)) or initial_gain(...)"
+                )
     return gain.param
 
 

@@ -380,6 +380,8 @@ def _api_cases():
         ("a number for a gain", lambda: jp.tune(983.0, cam, None, None, sim=sim,
                                                 reference=jp.OracleReference()),
          "gain must be a jaxpix gain"),
+        ("text inside a gain", lambda: jp.save_gain("unused", jp.ScalarGain("983"), cam),
+         "the ScalarGain's k must be numbers, got '983'"),
         ("no episodes to tune", lambda: jp.tune(jp.initial_gain("scalar", cam), cam, None, None,
                                                  reference=None, sim=sim),
          "episodes must be jaxpix.Episodes"),
