@@ -158,6 +158,7 @@ def _check_parts(scene, dynamics, reference) -> None:
 
 def _check_observe(scene, dynamics, reference, x) -> None:
     _check_parts(scene, dynamics, reference)
+    check_reference_type(reference)  # observe has no default reference
     if isinstance(x, InitialState) or np.shape(x) != (4,):
         got = "an InitialState" if isinstance(x, InitialState) else f"shape {np.shape(x)}"
         raise JaxpixError(

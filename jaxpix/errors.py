@@ -31,10 +31,9 @@ def check_type(name: str, value, cls, what: str | None = None) -> None:
     """A one-line ``JaxpixError`` unless ``value`` is a ``cls``: "``name`` must be ``what``
     (default: a jaxpix.``cls``), got ``type(value)``"."""
     if not isinstance(value, cls):
-        if what is None:
-            article = "an" if cls.__name__[0] in "AEIOU" else "a"
-            what = f"{article} jaxpix.{cls.__name__}"
-        raise JaxpixError(f"{name} must be {what}, got {type(value).__name__}")
+        what = f"a jaxpix.{cls.__name__}" if what is None else what
+        got = "None" if value is None else type(value).__name__
+        raise JaxpixError(f"{name} must be {what}, got {got}")
 
 
 def as_enum(cls, value, what: str):

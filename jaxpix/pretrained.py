@@ -33,7 +33,7 @@ def _synth_config(meta: dict, directory) -> SynthConfig:
             grid=meta.get("grid", SamplerGrid.PIXEL_CENTRES),
             max_width=None if meta.get("max_width") is None else int(meta["max_width"]),
             flow_deadzone=float(meta.get("flow_deadzone", 0.0)),
-            skips=bool(meta.get("skips", False)),
+            skips=meta.get("skips", False),  # checked by SynthConfig: a bool only
         )
     except (KeyError, TypeError, ValueError, JaxpixError):
         raise JaxpixError(
@@ -195,11 +195,10 @@ def export_average(directories, out_dir, weights=None) -> Path:
     synth = average_synthesizers(dirs, weights)  # checks the weights and the architectures
     w = _weights(len(dirs), weights)
     loaded = [_load(str(d)) for d in dirs]
-    meta = loaded[0][2]
-    keep = ("size", "width_mult", "name", "grid", "max_width", "flow_deadzone")
+    keep = synth.config.to_meta()  # the averaged network's own config, every option kept
     sources = [{"path": str(d), "step": step, "weight": float(wi)}
                for d, (_, step, _), wi in zip(dirs, loaded, w, strict=True)]  # fmt: skip
-    out_meta = {**{k: meta[k] for k in keep if k in meta}, "kind": "params", "average": sources}
+    out_meta = {**keep, "kind": "params", "average": sources}
     streams = [m.get("stream") for _, _, m in loaded]
     if streams[0] is not None and all(st == streams[0] for st in streams):
         out_meta["stream"] = streams[0]

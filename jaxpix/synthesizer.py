@@ -485,6 +485,8 @@ def add_skips(synth: Synthesizer) -> Synthesizer:
     same function: each decoder layer's weights on the encoder features it now also reads
     start at zero, so fine-tuning starts from the trained network and learns how much of the
     encoder's fine features to use."""
+    if not isinstance(synth, Synthesizer):
+        raise JaxpixError(f"add_skips takes a Synthesizer, got {type(synth).__name__}")
     old = synth.config
     if old.skips:
         raise JaxpixError("this synthesizer already has skip connections; give one without")

@@ -450,7 +450,7 @@ def test_add_skips_keeps_the_function_and_its_skips_learn(tmp_path):
     # the skip weights get a gradient; with them non-zero the fast form equals the plain one,
     # in value and in its parameter gradient
     loss = lambda net: lambda p: jnp.mean((net.apply(p, img, sbar) - 0.1) ** 2)  # noqa: E731
-    g = jax.grad(loss(plain))(skipped.params)["params"]["dec0_w"][:, :, 4:]
+    g = jax.grad(loss(plain))(skipped.params)["params"]["dec0_w"][:, :, -8:]
     assert float(jnp.abs(g).max()) > 1e-6
     live = jax.tree.map(lambda a: rng.uniform(-0.3, 0.3, a.shape).astype(np.float32), params)
     live = syn.add_skips(syn.Synthesizer(cfg, live)).params
@@ -467,6 +467,15 @@ def test_add_skips_keeps_the_function_and_its_skips_learn(tmp_path):
 
     save_checkpoint(tmp_path / "s", 1, skipped.params, {**sk.to_meta(), "kind": "params"})
     assert load_synthesizer(tmp_path / "s").config == sk
+    # an average of skip networks keeps the option, so its export loads as one
+    save_checkpoint(tmp_path / "t", 1, live, {**sk.to_meta(), "kind": "params"})
+    avg = load_synthesizer(jp.export_average([tmp_path / "s", tmp_path / "t"], tmp_path / "a"))
+    assert avg.config == sk
+    np.testing.assert_allclose(
+        avg.params["params"]["dec0_w"],
+        (skipped.params["params"]["dec0_w"] + live["params"]["dec0_w"]) / 2,
+        rtol=1e-6,
+    )
     with pytest.raises(JaxpixError, match="already has skip"):
         syn.add_skips(skipped)
     with pytest.raises(JaxpixError, match="before adding skip"):

@@ -5,6 +5,8 @@
 set -e
 here=$(cd "$(dirname "$0")" && pwd)
 cd "$here/../../.."  # the repository root
+# the XLA options these rows were trained and scored under (the jaxpix command sets them too)
+export XLA_FLAGS="${XLA_FLAGS:---xla_cpu_use_fusion_emitters=false --xla_cpu_enable_concurrency_optimized_scheduler=false --xla_cpu_experimental_ynn_fusion_type=individual_dot}"
 d=runs/u35/s21
 mkdir -p $d
 nice -n 10 .venv/bin/python -m jaxpix.train.finetune -o $d/ckpt \
