@@ -92,6 +92,21 @@ def references(renderer):
     return Learned, Oracle
 
 
+def loop_problem(size: int, batch: int, frames: int):
+    """``(scene, dyn, ctrl, sim, x0s)``: the learned loop both benchmarks time, downtown/red,
+    s̄ = 10 m with feedforward, the generalized error at the paper's gain, ``batch`` initial
+    states from 6 to 16 m, ``frames`` frames at 10 fps."""
+    cam = jp.Camera(width=size, height=size)
+    scene = jp.Scene(cam, jp.get_street("downtown"), jp.get_leader("red"))
+    dyn = jp.CarFollowing(sbar=10.0, feedforward=True)
+    ctrl = jp.PixelController(jp.PAPER_GAIN, "generalized")
+    sim = jp.SimConfig(duration=frames / 10.0, fps=10.0)
+    v = float(dyn.vbar)
+    x0s = jp.InitialState(np.linspace(6.0, 16.0, batch), v, v + np.linspace(-2.0, 2.0, batch)[::-1],
+                          np.linspace(0, 200, batch)).broadcast()  # fmt: skip
+    return scene, dyn, ctrl, sim, x0s
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("rev", help="the git revision to compare against, e.g. HEAD~3")
@@ -105,14 +120,8 @@ def main() -> None:
         synth = jp.load_synthesizer()
         old_synth = rev_synth.Synthesizer(synth.config, synth.params)
         Learned, Oracle = references(rev_renderer)
-        cam = jp.Camera(width=synth.config.size, height=synth.config.size)
-        scene = jp.Scene(cam, jp.get_street("downtown"), jp.get_leader("red"))
-        dyn = jp.CarFollowing(sbar=10.0, feedforward=True)
-        ctrl = jp.PixelController(jp.PAPER_GAIN, "generalized")
-        sim = jp.SimConfig(duration=args.frames / 10.0, fps=10.0)
-        n, v = args.batch, float(dyn.vbar)
-        x0s = jp.InitialState(np.linspace(6.0, 16.0, n), v, v + np.linspace(-2.0, 2.0, n)[::-1],
-                              np.linspace(0, 200, n)).broadcast()  # fmt: skip
+        scene, dyn, ctrl, sim, x0s = loop_problem(synth.config.size, args.batch, args.frames)
+        cam, n = scene.camera, args.batch
         print(f"closed loop, {cam.width}x{cam.height}, batch {n}, {sim.n_frames} frames, "
               f"{jax.devices()[0].platform}; {args.rev} against the working tree, median of "
               f"{args.repeats} alternated calls")  # fmt: skip

@@ -16,6 +16,7 @@ import time
 import jax
 import jax.numpy as jnp
 import numpy as np
+from bench_against_commit import loop_problem  # a sibling script: run this one by its path
 
 import jaxpix as jp
 from jaxpix.synthesizer import add_skips
@@ -54,14 +55,8 @@ def main() -> None:
         t = _alternate([jax.jit(plain.batch), jax.jit(skips.batch)], (imgs, sbar), args.repeats)
         print(f"| synthesizer, batch {n} | {t[0] * 1e3:.2f} ms | {t[1] * 1e3:.2f} ms | "
               f"{t[1] / t[0]:.2f} |")  # fmt: skip
-    cam = jp.Camera(width=size, height=size)
-    scene = jp.Scene(cam, jp.get_street("downtown"), jp.get_leader("red"))
-    dyn = jp.CarFollowing(sbar=10.0, feedforward=True)
-    ctrl = jp.PixelController(jp.PAPER_GAIN, "generalized")
-    sim = jp.SimConfig(duration=args.frames / 10.0, fps=10.0)
-    n, v = args.loop_batch, float(dyn.vbar)
-    x0s = jp.InitialState(np.linspace(6.0, 16.0, n), v, v + np.linspace(-2.0, 2.0, n)[::-1],
-                          np.linspace(0, 200, n)).broadcast()  # fmt: skip
+    scene, dyn, ctrl, sim, x0s = loop_problem(size, args.loop_batch, args.frames)
+    n = args.loop_batch
 
     def loop(synth):
         ref = jp.LearnedReference(synth)
