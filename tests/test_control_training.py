@@ -492,7 +492,8 @@ def test_finetune_resumes_after_a_crash_bit_identical(tmp_path, monkeypatch):
     wide = jp.SynthConfig(size=16, width_mult=0.5, name="tiny-wide", max_width=64)
     kw = dict(init=init, steps=3, batch=2, stream=STREAM, eval_every=1, checkpoint_every=1,
               loss=LossConfig(penalty=Penalty.HUBER), progress=False,
-              widen_to=wide, flow_deadzone=0.01)  # fmt: skip  # grown, thresholded: resumes
+              widen_to=wide, flow_deadzone=0.01, skips=True)  # fmt: skip  # grown, thresholded,
+    # skip connections added (in that order: widen refuses a skip network): it resumes
     finetune(tmp_path / "a", **kw)
     real = ft.make_step
 
@@ -512,7 +513,7 @@ def test_finetune_resumes_after_a_crash_bit_identical(tmp_path, monkeypatch):
     monkeypatch.setattr(ft, "make_step", real)
     assert finetune(tmp_path / "b", **kw)["resumed_from"] == 2
     a, b = jp.load_synthesizer(tmp_path / "a"), jp.load_synthesizer(tmp_path / "b")
-    assert a.config == b.config == dataclasses.replace(wide, flow_deadzone=0.01)
+    assert a.config == b.config == dataclasses.replace(wide, flow_deadzone=0.01, skips=True)
     for x, y in zip(jax.tree.leaves(a.params), jax.tree.leaves(b.params), strict=True):
         np.testing.assert_array_equal(x, y)
     with pytest.raises(jp.JaxpixError, match="learning rate"):
