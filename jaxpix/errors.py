@@ -122,6 +122,9 @@ def check_range(
     ok = _finite32(v)
     ok &= (v > lo) if lo_open else (v >= lo)
     ok &= (v < hi) if hi_open else (v <= hi)
+    # a positive value that float32 rounds to 0 (a mass of 1e-46) would divide by zero inside
+    under = (v > 0) & (v.astype(np.float32) == 0) if (lo_open and lo == 0) else np.zeros_like(ok)
+    ok &= ~under
     if not np.all(ok):
         left = "(" if lo_open else "["
         right = ")" if hi_open else "]"
@@ -129,6 +132,7 @@ def check_range(
         past = (
             " (past float32's range)" if np.all(np.isfinite(v)) and not np.all(_finite32(v)) else ""
         )
+        past += " (below float32's range: it rounds to 0)" if np.any(under) else ""
         raise JaxpixError(
             f"{name} must lie in {left}{lo:g}, {hi:g}{right}, got {_fmt(v, ok)}{past}{fix}"
         )

@@ -390,6 +390,8 @@ def _api_cases():
          "the plant's sbar must be one number here"),
         ("a misspelt override", lambda: jp.plant("road", s_bar=5.0),
          "plant has no parameter 's_bar'"),
+        ("a mass float32 rounds to 0", lambda: jp.plant("road", m1=1e-46).check(),
+         "below float32's range: it rounds to 0"),
         ("one s̄ for a batch", lambda: synth.batch(jnp.stack([y, y]), 10.0),
          "sbar must have one value per image, shape (2,)"),
         ("an int key to init", lambda: jp.Synthesizer.init(jp.SynthConfig(size=8), 0),
