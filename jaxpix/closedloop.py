@@ -149,15 +149,13 @@ class Trajectory:
     t_collision: Float[Array, ""]
 
 
-def _check_parts(scene, dynamics, reference) -> None:
+def _check_parts(scene, dynamics) -> None:
     check_type("scene", scene, Scene, "a jaxpix.Scene(camera, street, leader)")
     check_type("dynamics", dynamics, CarFollowing, "a jaxpix.CarFollowing (jaxpix.plant('road'))")
-    if reference is not None:
-        check_reference_type(reference)
 
 
 def _check_observe(scene, dynamics, reference, x) -> None:
-    _check_parts(scene, dynamics, reference)
+    _check_parts(scene, dynamics)
     check_reference_type(reference)  # observe has no default reference
     if isinstance(x, InitialState) or np.shape(x) != (4,):
         got = "an InitialState" if isinstance(x, InitialState) else f"shape {np.shape(x)}"
@@ -369,7 +367,9 @@ def check_inputs(scene, dynamics, controller, init, config, reference=None, solv
     check_type("config", config, SimConfig)
     what = "an AbstractController (PixelController, PDController, LinearFeedback, ...)"
     check_type("controller", controller, AbstractController, what)
-    _check_parts(scene, dynamics, reference)
+    _check_parts(scene, dynamics)
+    if reference is not None:  # None: simulate's default, the oracle
+        check_reference_type(reference)
     if solver is not None:
         what = "a diffrax solver such as diffrax.Tsit5()"
         check_type("solver", solver, diffrax.AbstractSolver, what)

@@ -159,12 +159,11 @@ def gain_name(gain) -> GainKind:
         for leaf in jax.tree_util.tree_leaves(value):
             if isinstance(leaf, jax.core.Tracer):
                 continue
-            # the dtype without a copy to the host; bfloat16's numpy kind is "V", not "f"
-            kind = None if isinstance(leaf, str | bool) else getattr(leaf, "dtype", None)
-            kind = np.asarray(leaf).dtype if kind is None and leaf is not None else kind
-            if kind is None or not (
-                jnp.issubdtype(kind, jnp.integer) or jnp.issubdtype(kind, jnp.floating)
-            ):
+            # an array's dtype without a copy to the host (text and bools are refused by it);
+            # bfloat16's numpy kind is "V", so the test is jnp's
+            arr = isinstance(leaf, jax.Array | np.ndarray | np.generic)
+            kind = leaf.dtype if arr else np.asarray(leaf).dtype
+            if not (jnp.issubdtype(kind, jnp.integer) or jnp.issubdtype(kind, jnp.floating)):
                 raise JaxpixError(
                     f"the {type(gain).__name__}'s {field.name} must be numbers, got {leaf!r:.40}; "
                     f"e.g. {type(gain).__name__}(jnp.float32(...)) or initial_gain(...)"

@@ -216,7 +216,7 @@ class FlowNet(nn.Module):
         widths = cfg.widths()
         ad = as_enum(Autodiff, self.autodiff, "autodiff mode")
         x = nn.relu(conv(image, *self._param("enc0", 3, 3, widths[0]), 1, 1, self.fast, ad))
-        features = [x]  # the encoder's output at each resolution, for the skips
+        features = []  # features[i]: enc{i + 1}'s output, dec{i}'s input resolution (skips)
         for i in range(cfg.depth):
             w, b = self._param(f"enc{i + 1}", 4, widths[i], widths[i + 1])
             x = nn.relu(down_layer(x, w, b, self.fast, ad))
@@ -225,7 +225,7 @@ class FlowNet(nn.Module):
         cin = widths[-1] + 1
         for i in reversed(range(cfg.depth)):
             if cfg.skips and i < cfg.depth - 1:  # the bottleneck's input is the encoder's own
-                x = jnp.concatenate([x, features[i + 1]], axis=-1)
+                x = jnp.concatenate([x, features[i]], axis=-1)
                 cin += widths[i + 1]
             w, b = self._param(f"dec{i}", 4, cin, widths[i])
             x = nn.relu(up_layer(x, w, b, self.fast, ad))
