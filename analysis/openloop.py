@@ -427,6 +427,28 @@ def plot_control(curves: ControlCurves, path: Path, picks) -> Path:
     return path
 
 
+def eps2_s10(curves, reference: str = "hat") -> float:
+    """ε2 (N) as `jaxpix analyze` measures it: the generalized error on ``EPS2_CASE`` at its
+    trained position, s̄ = 10 m, over ``EPS2_REGION``; NaN where the curves lack that case or
+    s̄. ``reference``: "hat" (the learned reference) or "warp" (the rescaling warp's)."""
+    if reference not in ("hat", "warp"):
+        raise jp.JaxpixError(f"reference must be 'hat' or 'warp', got {reference!r}")
+    pick = [i for i, c in enumerate(curves.cases)
+            if (c.street, c.colour) == EPS2_CASE and not c.position]  # fmt: skip
+    if not pick or curves.sbars[0] != 10.0:
+        return float("nan")
+    sub = dataclasses.replace(
+        curves,
+        cases=tuple(curves.cases[i] for i in pick),
+        sbars=curves.sbars[:1],
+        star={k: v[pick][:, :1] for k, v in curves.star.items()},
+        hat={k: v[pick][:, :1] for k, v in getattr(curves, reference).items()},
+        outside={},
+        warp={},
+    )
+    return epsilon2(sub, "generalized", EPS2_REGION)
+
+
 def control_report(synth: jp.Synthesizer, out: Path, *, quick: bool = False,
                    progress: bool = True) -> dict:  # fmt: skip
     """Control curves over s in [4, 80] m for every case and s̄ in ``SBARS``: ``control.json``
@@ -436,13 +458,7 @@ def control_report(synth: jp.Synthesizer, out: Path, *, quick: bool = False,
     curves = control_curves(synth, cases, SBARS, np.arange(4.0, 80.0 + 1e-9, step),
                             progress=progress)  # fmt: skip
     rows = control_metrics(curves, margin=SIGN_MARGIN)
-    pick = [i for i, c in enumerate(cases) if (c.street, c.colour) == EPS2_CASE and not c.position]
-    sub = dataclasses.replace(
-        curves, cases=tuple(cases[i] for i in pick), sbars=curves.sbars[:1],
-        **{f: {k: v[pick][:, :1] for k, v in getattr(curves, f).items()}
-           for f in ("star", "hat", "outside", "warp")},
-    ) if pick and curves.sbars[0] == 10.0 else None  # fmt: skip
-    eps2 = epsilon2(sub, "generalized", EPS2_REGION) if sub is not None else float("nan")
+    eps2 = eps2_s10(curves)
     summary = summarize_control(rows)
     targets = control_targets(rows, eps2)
     firsts = list(dict.fromkeys(c.split for c in cases))

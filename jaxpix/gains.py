@@ -72,6 +72,8 @@ class AbstractGain(abc.ABC):
         self, camera: Camera, kind: ErrorKind = ErrorKind.GENERALIZED
     ) -> AbstractController:
         """The controller this gain stands for, on the ``kind`` error image."""
+        _check_camera(camera)
+        gain_name(self)  # its leaves are numbers
         return PixelController(self.gain_map(camera), kind)
 
 
@@ -130,6 +132,8 @@ class PDGain(AbstractGain):
         return jnp.asarray(self.kp)
 
     def controller(self, camera: Camera, kind: ErrorKind = ErrorKind.GENERALIZED) -> PDController:
+        _check_camera(camera)
+        gain_name(self)
         return PDController(jnp.asarray(self.kp), jnp.asarray(self.kd), kind)
 
 

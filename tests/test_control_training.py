@@ -295,6 +295,32 @@ def test_oracle_against_itself_scores_zero():
     assert worst_noff(control_metrics(flat, dynamics=dyn)) == np.inf
 
 
+def test_eps2_is_the_analysed_case_and_region_only():
+    # jaxpix analyze's ε2: harbour/red at its trained position, s̄ = 10 m, x2 = s̄ - s in
+    # [-6, 4] m; errors anywhere else (another case, position, s̄ or spacing) do not count
+    from jaxpix.analysis.openloop import EPS2_REGION, eps2_s10
+
+    s = np.arange(4.0, 30.0, 0.5)
+    cases = (Case("downtown", "red"), Case("harbour", "red", 50.0), Case("harbour", "red"))
+    star = np.zeros((3, 2, s.size))
+    rng = np.random.default_rng(0)
+    err = rng.uniform(0, 100, star.shape)
+    err[:2] += 5000.0  # the other cases
+    err[2, 1] += 5000.0  # s̄ = 20 m
+    x2 = 10.0 - s
+    outside = (x2 < EPS2_REGION[0]) | (x2 > EPS2_REGION[1])
+    err[2, 0, outside] += 5000.0
+    hat = {"plain": star + 7e4, "generalized": star + err}
+    curves = ControlCurves(cases, np.array([10.0, 20.0]), s, {k: star for k in hat}, hat,
+                           warp={k: v - 2 * err for k, v in hat.items()})  # fmt: skip
+    expect = err[2, 0, ~outside].max()
+    assert eps2_s10(curves) == pytest.approx(expect)
+    assert eps2_s10(curves, "warp") == pytest.approx(expect)  # |-err| = err
+    assert np.isnan(eps2_s10(dataclasses.replace(curves, sbars=np.array([15.0, 20.0]))))
+    with pytest.raises(jp.JaxpixError, match="reference must be 'hat' or 'warp'"):
+        eps2_s10(curves, "outside")
+
+
 def test_a_synthesizer_that_copies_its_input_has_the_known_curve():
     # zero flow on the pixel-centre grid copies the frame: ŷ̄ = y and ŷ0 = y, so û = 0 for
     # both error images, and |û - u*| = |u*|
