@@ -31,7 +31,7 @@ from jaxpix.errors import JaxpixError, as_enum
 from jaxpix.files import atomic_write, figure, json_ready, save_figure, write_json
 from jaxpix.sof import closed_form, solve_sof
 from jaxpix.stability import initial_grid, sweep
-from jaxpix.uub import bound_terms, theorem2
+from jaxpix.uub import bound_scale, bound_terms, error_envelope, theorem2
 
 
 @dataclasses.dataclass(frozen=True)
@@ -195,6 +195,16 @@ def _theorem2(curves, cfg: AnalyzeSettings, k: int, dyn):
     lim_star = applied(u_star_r)  # CarFollowing.applied, in float64
     eps2_lim = float(np.max(np.abs(applied(u_hat[region]) - lim_star)))
     theory["actuator_limited"] = theorem2(x2, lim_star, eps2_lim, m2=dyn.m2, alpha2=dyn.alpha2)
+    # The proof bounds the error state by state: the measured error at each spacing, not its
+    # maximum, is what it needs (jaxpix.uub's docstring)
+    du, du_lim = np.abs(u_hat[region] - u_star_r), np.abs(applied(u_hat[region]) - lim_star)
+    kw = {"m2": dyn.m2, "alpha2": dyn.alpha2}
+    for part, star, d in ((theory, u_star_r, du), (theory["actuator_limited"], lim_star, du_lim)):
+        env = error_envelope(x2, d)
+        part["pointwise"] = theorem2(x2, star, env, **kw)
+        # how much smaller the learned error would have to be for a bound on this domain
+        part["bound_scale"] = bound_scale(x2, star, part["eps2_N"], **kw)
+        part["pointwise"]["bound_scale"] = bound_scale(x2, star, env, **kw)
     return theory, x2, u_star_r
 
 
@@ -426,6 +436,33 @@ def markdown(r: dict) -> str:
         f"|x3| floor {lim['x3_floor_mps']:.3g} m/s, radius {fmt(lim['radius'])}"
         f"{' (the evaluated box corner: at least that)' if lim['radius_at_grid_corner'] else ''}"
         f", ultimate bound {fmt(lim['ultimate_bound'])}.",
+        "",
+        "With ε2 pointwise (the proof bounds the error state by state, so the error measured at "
+        "each x2, raised to its grid neighbours', may replace its maximum): "
+        + "; ".join(
+            f"{name}: ε2(0) = {q['eps2_at_equilibrium_N']:.4g} N, |x3| floor at x2 = 0 "
+            f"{q['x3_floor_mps']:.3g} m/s, radius {fmt(q['radius'])}"
+            + (
+                f" (at x2 = {q['radius_at'][0]:.3g} m, x3 = {q['radius_at'][1]:.3g} m/s)"
+                if q["radius_at"]
+                else ""
+            )
+            + f", ultimate bound {fmt(q['ultimate_bound'])}"
+            for name, q in (("forces asked", t["pointwise"]), ("forces applied", lim["pointwise"]))
+        )
+        + ".",
+        "",
+        "The bound would be established on this domain with the learned error scaled by "
+        + ", ".join(
+            f"{'none (not even an exact reference)' if f is None else f'{f:.2f}'} ({name})"
+            for name, f in (
+                ("ε2", t["bound_scale"]),
+                ("ε2 pointwise", t["pointwise"]["bound_scale"]),
+                ("with the actuator's limit", lim["bound_scale"]),
+                ("with the actuator's limit, pointwise", lim["pointwise"]["bound_scale"]),
+            )
+        )
+        + ".",
         "",
         f"Empirical: {e['runs']} runs of the learned loop, {e['collisions']} collisions, "
         f"ultimate bound {fmt(e['ultimate_bound'])}.",

@@ -83,7 +83,7 @@ from jaxpix.tuning import (
     make_episodes,
     tune,
 )
-from jaxpix.uub import theorem2
+from jaxpix.uub import bound_scale, error_envelope, theorem2
 
 try:  # the installed distribution's version, declared once in pyproject.toml
     __version__ = _metadata.version("jaxpix")
@@ -183,6 +183,8 @@ __all__ = [
     "closed_form",
     "solve_sof",
     "theorem2",
+    "error_envelope",
+    "bound_scale",
     "JaxpixError",
 ]
 

@@ -11,6 +11,13 @@ and bounds, with |u - u*| <= ε2,
     dV/dt <= Φ = -|x3| ((2 (α2/m2) w3 - 2 (m2/α2) w1) |x3| - 2 (w3/m2) ε2)
                  - 2 (w1/α2) |x2| (|u*(x2)| - ε2).
 
+The proof bounds the error terms pointwise, state by state, so it holds as written with ε2
+replaced by any envelope ε2(x2) >= |u - u*| at every state of spacing error x2 (the learned
+control sees the spacing through the image, so its error is a function of x2 and of what else
+the image shows, the street and the leader, not of x3): ``eps2`` may be one force or one per
+x2, and near x2 = 0, where the learned force errs least, the pointwise form's floor on |x3|
+is ε2(0)/α2.
+
 ``theorem2`` evaluates Φ on a grid over the measured x2 range and ``|x3| <= x3_max``: the
 radius r outside which Φ <= 0, the level ``max V`` over the ball of radius r, and the ultimate
 bound, the largest ||(x2, x3)|| on that level set (scanning w3/w1 for the smallest). Every
@@ -33,8 +40,11 @@ def _cumint(x, f):
 
 
 def bound_terms(x2g, u_star, eps2, m2, alpha2, w3):
-    """Φ and V on the grid (x2 along axis 1 of the inputs' meshgrid), w1 = 1."""
+    """Φ and V on the grid (x2 along axis 1 of the inputs' meshgrid), w1 = 1; ``eps2`` one
+    force or one per x2 (N)."""
     X2, X3 = x2g
+    eps2 = np.asarray(eps2, float)
+    eps2 = eps2[None] if eps2.ndim == 1 else eps2
     a = alpha2 / m2
     ax3 = np.abs(X3)
     phi = -ax3 * ((2 * a * w3 - 2 / a) * ax3 - 2 * (w3 / m2) * eps2)
@@ -43,6 +53,22 @@ def bound_terms(x2g, u_star, eps2, m2, alpha2, w3):
     integral = _cumint(X2[0], u_star)
     V = X2**2 + w2 * X2 * X3 + w3 * X3**2 + w4 * integral[None]
     return phi, V
+
+
+def error_envelope(x2, du) -> np.ndarray:
+    """A pointwise ε2(x2) for ``theorem2`` from |u - u*| (N) measured at ``x2`` (m): each
+    sample raised to the larger of its neighbours' on the sorted grid, since between two
+    samples the error is not measured (a margin against a peak between them, not a proof)."""
+    x2 = reals("x2", x2, 1, "give the spacing errors (m) the forces were sampled at")
+    du = reals("du", du, 1, "give one force error (N) per x2")
+    if du.shape != x2.shape or x2.size < 2:
+        raise JaxpixError(f"du has shape {du.shape} but x2 has {x2.shape}: give one per x2")
+    order = np.argsort(x2)
+    d = np.abs(du[order])
+    env = np.maximum(d, np.maximum(np.r_[d[1:], d[-1]], np.r_[d[0], d[:-1]]))
+    out = np.empty_like(env)
+    out[order] = env
+    return out
 
 
 def _floor(d, big) -> float | None:
@@ -69,11 +95,14 @@ def theorem2(
     kappas=None,
 ) -> dict:
     """Theoretical radius and ultimate bound (metres, m/s combined as ||(x2, x3)||) from the
-    exact control ``u_star`` (N) sampled at ``x2`` (m) and ``eps2`` (N). ``kappas``: the values
-    of w3 / (m2/α2)^2 scanned (all > 1)."""
+    exact control ``u_star`` (N) sampled at ``x2`` (m) and ``eps2`` (N): one bound on
+    |u - u*|, or one per x2 (the module docstring). ``kappas``: the values of w3 / (m2/α2)^2
+    scanned (all > 1)."""
     x2 = reals("x2", x2, 1, "give the spacing errors (m) the forces were sampled at")
     u_star = reals("u_star", u_star, 1, "give one force (N) per x2")
-    eps2 = real("eps2", eps2, "give a force in N")
+    pointwise = np.ndim(eps2) == 1
+    eps2 = (reals("eps2", eps2, 1) if pointwise
+            else real("eps2", eps2, "give a force in N, or one per x2"))  # fmt: skip
     m2, alpha2, x3_max = (
         real(n, v) for n, v in (("m2", m2), ("alpha2", alpha2), ("x3_max", x3_max))
     )
@@ -86,12 +115,17 @@ def theorem2(
             raise JaxpixError(f"{name} must be finite and > 0, got {v!r}")
     if not (isinstance(n3, int) and n3 >= 3):
         raise JaxpixError(f"n3 must be a whole number of x3 grid points >= 3, got {n3!r}")
+    if pointwise and eps2.shape != x2.shape:
+        raise JaxpixError(
+            f"eps2 has shape {eps2.shape} but x2 has {x2.shape}: give one force (N), or one per x2"
+        )
     order = np.argsort(x2)
     x2, u_star = x2[order], u_star[order]
+    eps2 = eps2[order] if pointwise else eps2
     if x2.ndim != 1 or x2.size < 5 or not (x2[0] < 0 < x2[-1]):
         raise JaxpixError("x2 must be a grid of at least 5 values on both sides of 0 (metres)")
-    if not (np.isfinite(eps2) and eps2 >= 0):
-        raise JaxpixError(f"eps2 must be a finite force >= 0 N, got {eps2}")
+    if not (np.all(np.isfinite(eps2)) and np.all(eps2 >= 0)):
+        raise JaxpixError(f"eps2 must be finite forces >= 0 N, got {np.min(eps2)} among them")
     if not np.all(np.isfinite(u_star)):
         raise JaxpixError("u_star has non-finite values; check the error curves")
     kappas = np.geomspace(1.05, 400.0, 40) if kappas is None else reals("kappas", kappas, 1)
@@ -110,7 +144,9 @@ def theorem2(
         phi, V = bound_terms((X2, X3), u_star, eps2, m2, alpha2, w3)
         bad = phi > 0
         r = float(R[bad].max()) if bad.any() else 0.0
-        entry = {"kappa": float(kappa), "w3": float(w3), "r": r, "level": None, "bound": None}
+        at = np.unravel_index(np.argmax(np.where(bad, R, -1.0)), R.shape)
+        entry = {"kappa": float(kappa), "w3": float(w3), "r": r, "level": None, "bound": None,
+                 "r_at": [float(X2[at]), float(X3[at])] if bad.any() else None}  # fmt: skip
         if r < r_dom:
             level = float(V[R <= max(r, 1e-9)].max()) if r > 0 else 0.0
             inside = V <= level
@@ -125,19 +161,25 @@ def theorem2(
     best = min(closed, key=lambda e: e["bound"]) if closed else min(entries, key=lambda e: e["r"])
     a = alpha2 / m2
     w3 = best["w3"]
-    # floors no choice of weights beats: |x3| >= ε2/α2 (kappa -> inf) and |u*(x2)| >= ε2
+    # floors no choice of weights beats: at x2 = 0, |x3| >= ε2(0)/α2 (kappa -> inf), and
+    # |u*(x2)| >= ε2(x2)
     big = np.abs(u_star) >= eps2
     x2_pos, x2_neg = _floor(x2[x2 > 0], big[x2 > 0]), _floor(-x2[x2 < 0], big[x2 < 0])
+    eps_0 = float(np.interp(0.0, x2, eps2)) if pointwise else eps2
     return {
-        "x3_floor_mps": float(eps2 / alpha2),
+        "x3_floor_mps": float(eps_0 / alpha2),
         "x2_floor_m": [x2_neg, x2_pos],
-        "eps2_N": float(eps2),
+        "eps2_N": float(np.max(eps2)),
+        "eps2_pointwise": pointwise,
+        "eps2_at_equilibrium_N": eps_0,
         "w1": 1.0,
         "w2": -2.0 / a,
         "w3": w3,
         "w4": 2.0 * w3 / m2,
         "kappa": best["kappa"],
         "radius": best["r"],
+        # (x2 m, x3 m/s): the farthest point where the bound allows dV/dt > 0
+        "radius_at": best["r_at"],
         "level": best["level"],
         "ultimate_bound": best["bound"],
         "domain_radius": float(r_dom),
@@ -145,3 +187,22 @@ def theorem2(
         "radius_at_grid_corner": bool(best["r"] >= float(R.max()) - 1e-9),
         "established": best["bound"] is not None,
     }
+
+
+def bound_scale(x2, u_star, eps2, *, m2: float, alpha2: float, tol: float = 0.01, **kwargs):
+    """The largest factor f <= 1 (to ``tol``) by which the synthesis error ``eps2`` (one force
+    or one per x2, N) may be scaled for ``theorem2`` to establish a bound: how much smaller
+    the learned control's error would have to be. Exact by monotonicity: Φ grows with ε2 and
+    V does not depend on it, so a smaller error never loses a bound. None when even an exact
+    synthesizer (f = 0) gives none on this domain."""
+    run = lambda f: theorem2(x2, u_star, np.asarray(eps2, float) * f, m2=m2, alpha2=alpha2,  # noqa: E731
+                             **kwargs)["established"]  # fmt: skip
+    if run(1.0):
+        return 1.0
+    if not run(0.0):
+        return None
+    lo, hi = 0.0, 1.0
+    while hi - lo > tol:
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if run(mid) else (lo, mid)
+    return lo

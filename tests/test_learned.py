@@ -400,6 +400,14 @@ def test_analyze_report_has_every_number_and_no_nan(tmp_path, exported):
     lim = saved["theorem2"]["actuator_limited"]
     assert 0 <= lim["eps2_N"] <= saved["theorem2"]["eps2_N"] * (1 + 1e-6)
     assert "With the actuator's limit" in (tmp_path / "a" / "report.md").read_text()
+    # ε2 pointwise: the same maximum, and at the equilibrium no larger a floor on |x3|
+    for part in (saved["theorem2"], lim):
+        pw = part["pointwise"]
+        assert pw["eps2_pointwise"] and pw["eps2_N"] == pytest.approx(part["eps2_N"], rel=1e-6)
+        assert pw["x3_floor_mps"] <= part["x3_floor_mps"] * (1 + 1e-6)
+        f, fp = part["bound_scale"], pw["bound_scale"]
+        assert f is None or fp >= f  # the pointwise envelope is never above the maximum
+    assert "With ε2 pointwise" in (tmp_path / "a" / "report.md").read_text()
     assert report["comparison"] and (tmp_path / "a" / "report.md").stat().st_size > 500
     # the control-space section: both error images, the metric's numbers for this case
     assert [c["kind"] for c in saved["control"]] == ["plain", "generalized"]

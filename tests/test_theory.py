@@ -8,7 +8,7 @@ import scipy.linalg
 import jaxpix as jp
 from jaxpix.assumptions import ErrorCurves, Thresholds, check_assumptions, locally_quadratic
 from jaxpix.sof import closed_form, matrices, residuals, solve_sof
-from jaxpix.uub import bound_terms, theorem2
+from jaxpix.uub import bound_scale, bound_terms, error_envelope, theorem2
 
 EQUAL = (60.0, 1500.0, 60.0, 1500.0)  # alpha1/m1 = alpha2/m2 (the project's cars)
 UNEQUAL = (120.0, 1500.0, 60.0, 1500.0)
@@ -69,6 +69,58 @@ def test_theorem2_bound_dominates_the_true_derivative():
     vdot = (2 * X2 + w2 * X3 + w4 * us) * dx2 + (w2 * X2 + 2 * w3 * X3) * dx3
     phi, _ = bound_terms((X2[None], X3[None]), us, eps2, m2, alpha2, w3)
     assert np.all(vdot <= phi[0] + 1e-6 * np.abs(phi[0]).max())
+
+
+def test_theorem2_with_a_pointwise_eps2():
+    """The proof bounds the error state by state: with |u - u*| <= ε2(x2) at each state, Φ
+    built from ε2(x2) bounds dV/dt. A constant envelope gives the scalar result; a smaller
+    one lowers the |x3| floor at x2 = 0 to ε2(0)/α2 and does not grow the radius."""
+    m2, alpha2 = 1500.0, 60.0
+    x2 = np.linspace(-20, 20, 401)
+    u_star = 200.0 * x2 + 30.0 * np.sin(x2)
+    env = 50.0 + 10.0 * np.abs(x2)  # N: least at the equilibrium, as the learned error
+    rng = np.random.default_rng(2)
+    X2, X3 = rng.choice(x2, 2000), rng.uniform(-10, 10, 2000)
+    us, e = np.interp(X2, x2, u_star), np.interp(X2, x2, env)
+    u = us + e * rng.choice([-1.0, 1.0], X2.size) * rng.uniform(0.9, 1.0, X2.size)
+    w3 = 3.0 * (m2 / alpha2) ** 2
+    w2, w4 = -2 * m2 / alpha2, 2 * w3 / m2
+    dx2, dx3 = -X3, -(alpha2 / m2) * X3 + u / m2
+    vdot = (2 * X2 + w2 * X3 + w4 * us) * dx2 + (w2 * X2 + 2 * w3 * X3) * dx3
+    phi, _ = bound_terms((X2[None], X3[None]), us, e, m2, alpha2, w3)
+    assert np.all(vdot <= phi[0] + 1e-6 * np.abs(phi[0]).max())
+    # with the scalar ε2 at equilibrium (50 N) Φ would not bound it: the envelope is needed
+    low, _ = bound_terms((X2[None], X3[None]), us, 50.0, m2, alpha2, w3)
+    assert np.any(vdot > low[0] + 1e-6 * np.abs(low[0]).max())
+    scalar = theorem2(x2, u_star, 300.0, m2=m2, alpha2=alpha2)
+    const = theorem2(x2, u_star, np.full_like(x2, 300.0), m2=m2, alpha2=alpha2)
+    assert not scalar["eps2_pointwise"] and const["eps2_pointwise"]
+    for key in scalar:
+        if key != "eps2_pointwise":
+            assert const[key] == scalar[key], key
+    capped = np.minimum(env, 300.0)  # at most 250 N on this grid
+    point = theorem2(x2[::-1], u_star[::-1], capped[::-1], m2=m2, alpha2=alpha2)  # any order
+    assert point["x3_floor_mps"] == pytest.approx(50.0 / alpha2)
+    assert point["eps2_N"] == pytest.approx(250.0) and point["eps2_at_equilibrium_N"] == 50.0
+    assert point["established"] and 0 < point["radius"] <= scalar["radius"]
+    r_x2, r_x3 = point["radius_at"]
+    assert np.hypot(r_x2, r_x3) == pytest.approx(point["radius"])
+    # the envelope: each sample raised to its neighbours' on the sorted grid, in the input's order
+    xs = np.array([0.0, -1.0, 2.0, 1.0, -2.0])
+    du = np.array([0.0, 5.0, 0.0, 0.0, -1.0])  # sorted by x2: -1, 5, 0, 0, 0 (|du|: 1, 5, 0...)
+    np.testing.assert_array_equal(error_envelope(xs, du), [5.0, 5.0, 0.0, 0.0, 5.0])
+    # how much smaller an error would establish a bound: found by bisection, and tight
+    f = bound_scale(x2, u_star, 2000.0, m2=m2, alpha2=alpha2, tol=1e-3)
+    assert not theorem2(x2, u_star, 2000.0, m2=m2, alpha2=alpha2)["established"]
+    assert theorem2(x2, u_star, 2000.0 * f, m2=m2, alpha2=alpha2)["established"]
+    assert not theorem2(x2, u_star, 2000.0 * (f + 2e-3), m2=m2, alpha2=alpha2)["established"]
+    assert bound_scale(x2, u_star, capped, m2=m2, alpha2=alpha2) == 1.0  # already established
+    with pytest.raises(jp.JaxpixError, match="one per x2"):
+        theorem2(x2, u_star, np.ones(5), m2=m2, alpha2=alpha2)
+    with pytest.raises(jp.JaxpixError, match="finite forces >= 0"):
+        theorem2(x2, u_star, -capped, m2=m2, alpha2=alpha2)
+    with pytest.raises(jp.JaxpixError, match="one per x2"):
+        error_envelope(xs, du[:3])
 
 
 def test_theorem2_holds_for_the_actuator_limited_plant():
