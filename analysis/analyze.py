@@ -240,6 +240,21 @@ def _empirical(scene, synth, cfg: AnalyzeSettings, dyn, gain, out: Path, progres
     return summ, x0s, empirical
 
 
+def _where(q: dict) -> str:
+    """Where a Theorem 2 result's radius lies, for the report."""
+    if q["radius_at"] is None:
+        return ""
+    corner = ", the evaluated box corner: at least that" if q["radius_at_grid_corner"] else ""
+    return f" (at x2 = {q['radius_at'][0]:.3g} m, x3 = {q['radius_at'][1]:.3g} m/s{corner})"
+
+
+def _scale(f: float | None) -> str:
+    """A ``bound_scale`` factor, for the report."""
+    if f is None:
+        return "none (not even an exact reference)"
+    return "below 0.01" if f == 0 else f"{f:.2f}"
+
+
 def _comparison(theory: dict, empirical: dict) -> str:
     """One sentence: the empirical bound against the theorem's."""
     theo_b, emp_b = theory["ultimate_bound"], empirical["ultimate_bound"]
@@ -441,20 +456,16 @@ def markdown(r: dict) -> str:
         "each x2, raised to its grid neighbours', may replace its maximum): "
         + "; ".join(
             f"{name}: ε2(0) = {q['eps2_at_equilibrium_N']:.4g} N, |x3| floor at x2 = 0 "
-            f"{q['x3_floor_mps']:.3g} m/s, radius {fmt(q['radius'])}"
-            + (
-                f" (at x2 = {q['radius_at'][0]:.3g} m, x3 = {q['radius_at'][1]:.3g} m/s)"
-                if q["radius_at"]
-                else ""
-            )
-            + f", ultimate bound {fmt(q['ultimate_bound'])}"
+            f"{q['x3_floor_mps']:.3g} m/s, radius {fmt(q['radius'])}{_where(q)}, "
+            f"ultimate bound {fmt(q['ultimate_bound'])}"
             for name, q in (("forces asked", t["pointwise"]), ("forces applied", lim["pointwise"]))
         )
         + ".",
         "",
-        "The bound would be established on this domain with the learned error scaled by "
+        "The bound would be established on this domain with the learned error (with the "
+        "actuator's limit: the applied force's error) scaled alike at every x2 by "
         + ", ".join(
-            f"{'none (not even an exact reference)' if f is None else f'{f:.2f}'} ({name})"
+            f"{_scale(f)} ({name})"
             for name, f in (
                 ("ε2", t["bound_scale"]),
                 ("ε2 pointwise", t["pointwise"]["bound_scale"]),

@@ -15,8 +15,8 @@ The proof bounds the error terms pointwise, state by state, so it holds as writt
 replaced by any envelope ε2(x2) >= |u - u*| at every state of spacing error x2 (the learned
 control sees the spacing through the image, so its error is a function of x2 and of what else
 the image shows, the street and the leader, not of x3): ``eps2`` may be one force or one per
-x2, and near x2 = 0, where the learned force errs least, the pointwise form's floor on |x3|
-is ε2(0)/α2.
+x2, and the pointwise form's floor on |x3| at x2 = 0 is ε2(0)/α2, where the scalar form's
+is max ε2 / α2.
 
 ``theorem2`` evaluates Φ on a grid over the measured x2 range and ``|x3| <= x3_max``: the
 radius r outside which Φ <= 0, the level ``max V`` over the ball of radius r, and the ultimate
@@ -55,13 +55,22 @@ def bound_terms(x2g, u_star, eps2, m2, alpha2, w3):
     return phi, V
 
 
+def _eps2(eps2):
+    """(ε2 as a float or a float64 array, whether it is one per x2)."""
+    if np.ndim(eps2) == 1:
+        return reals("eps2", eps2, 1, "give one force (N), or one per x2"), True
+    return real("eps2", eps2, "give one force (N), or one per x2"), False
+
+
 def error_envelope(x2, du) -> np.ndarray:
     """A pointwise ε2(x2) for ``theorem2`` from |u - u*| (N) measured at ``x2`` (m): each
     sample raised to the larger of its neighbours' on the sorted grid, since between two
     samples the error is not measured (a margin against a peak between them, not a proof)."""
     x2 = reals("x2", x2, 1, "give the spacing errors (m) the forces were sampled at")
     du = reals("du", du, 1, "give one force error (N) per x2")
-    if du.shape != x2.shape or x2.size < 2:
+    if x2.size < 2:
+        raise JaxpixError(f"x2 must hold at least 2 spacing errors (m), got {x2.size}")
+    if du.shape != x2.shape:
         raise JaxpixError(f"du has shape {du.shape} but x2 has {x2.shape}: give one per x2")
     order = np.argsort(x2)
     d = np.abs(du[order])
@@ -86,7 +95,7 @@ def _floor(d, big) -> float | None:
 def theorem2(
     x2,
     u_star,
-    eps2: float,
+    eps2,
     *,
     m2: float,
     alpha2: float,
@@ -100,9 +109,7 @@ def theorem2(
     scanned (all > 1)."""
     x2 = reals("x2", x2, 1, "give the spacing errors (m) the forces were sampled at")
     u_star = reals("u_star", u_star, 1, "give one force (N) per x2")
-    pointwise = np.ndim(eps2) == 1
-    eps2 = (reals("eps2", eps2, 1) if pointwise
-            else real("eps2", eps2, "give a force in N, or one per x2"))  # fmt: skip
+    eps2, pointwise = _eps2(eps2)
     m2, alpha2, x3_max = (
         real(n, v) for n, v in (("m2", m2), ("alpha2", alpha2), ("x3_max", x3_max))
     )
@@ -124,8 +131,12 @@ def theorem2(
     eps2 = eps2[order] if pointwise else eps2
     if x2.ndim != 1 or x2.size < 5 or not (x2[0] < 0 < x2[-1]):
         raise JaxpixError("x2 must be a grid of at least 5 values on both sides of 0 (metres)")
-    if not (np.all(np.isfinite(eps2)) and np.all(eps2 >= 0)):
-        raise JaxpixError(f"eps2 must be finite forces >= 0 N, got {np.min(eps2)} among them")
+    bad = ~(np.isfinite(eps2) & (eps2 >= 0))
+    if np.any(bad):
+        raise JaxpixError(
+            f"eps2 must be finite and >= 0 N, got {np.atleast_1d(eps2)[np.atleast_1d(bad)][0]}; "
+            "give one bound on |u - u*| (N), or one per x2"
+        )
     if not np.all(np.isfinite(u_star)):
         raise JaxpixError("u_star has non-finite values; check the error curves")
     kappas = np.geomspace(1.05, 400.0, 40) if kappas is None else reals("kappas", kappas, 1)
@@ -189,13 +200,20 @@ def theorem2(
     }
 
 
-def bound_scale(x2, u_star, eps2, *, m2: float, alpha2: float, tol: float = 0.01, **kwargs):
-    """The largest factor f <= 1 (to ``tol``) by which the synthesis error ``eps2`` (one force
-    or one per x2, N) may be scaled for ``theorem2`` to establish a bound: how much smaller
-    the learned control's error would have to be. Exact by monotonicity: Φ grows with ε2 and
-    V does not depend on it, so a smaller error never loses a bound. None when even an exact
-    synthesizer (f = 0) gives none on this domain."""
-    run = lambda f: theorem2(x2, u_star, np.asarray(eps2, float) * f, m2=m2, alpha2=alpha2,  # noqa: E731
+def bound_scale(
+    x2, u_star, eps2, *, m2: float, alpha2: float, tol: float = 0.01, **kwargs
+) -> float | None:
+    """The largest factor f <= 1 (to ``tol``, in (0, 1)) by which the synthesis error ``eps2``
+    (one force or one per x2, N) may be scaled for ``theorem2`` to establish a bound: how much
+    smaller the error would have to be, alike at every x2. Exact by monotonicity: Φ grows with
+    ε2 and V does not depend on it, so a smaller error never loses a bound. 0.0 means below
+    ``tol``. None when even f = 0 gives none, which needs V's level sets to reach the grid's
+    edge with Φ <= 0 everywhere: u* far from A4's shape, or a domain too small for its grid."""
+    eps2, _ = _eps2(eps2)
+    tol = real("tol", tol, "give the factor's tolerance, e.g. 0.01")
+    if not 0 < tol < 1:
+        raise JaxpixError(f"tol must be in (0, 1), got {tol!r}; e.g. 0.01")
+    run = lambda f: theorem2(x2, u_star, eps2 * f, m2=m2, alpha2=alpha2,  # noqa: E731
                              **kwargs)["established"]  # fmt: skip
     if run(1.0):
         return 1.0

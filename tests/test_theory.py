@@ -117,7 +117,7 @@ def test_theorem2_with_a_pointwise_eps2():
     assert bound_scale(x2, u_star, capped, m2=m2, alpha2=alpha2) == 1.0  # already established
     with pytest.raises(jp.JaxpixError, match="one per x2"):
         theorem2(x2, u_star, np.ones(5), m2=m2, alpha2=alpha2)
-    with pytest.raises(jp.JaxpixError, match="finite forces >= 0"):
+    with pytest.raises(jp.JaxpixError, match="eps2 must be finite and >= 0 N, got -250.0"):
         theorem2(x2, u_star, -capped, m2=m2, alpha2=alpha2)
     with pytest.raises(jp.JaxpixError, match="one per x2"):
         error_envelope(xs, du[:3])

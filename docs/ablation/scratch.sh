@@ -14,7 +14,7 @@ mkdir -p $dir
 [ -d $dir/init ] || .venv/bin/python -c "
 import jax, jaxpix as jp
 from jaxpix.checkpoints import save_checkpoint
-cfg = jp.SynthConfig(size=$size, width_mult=0.25, name='r$size')
+cfg = jp.SynthConfig(size=$size, width_mult=0.25, name='r$size$tag')
 s = jp.Synthesizer.init(cfg, jax.random.key($size))
 save_checkpoint('$dir/init', 0, s.params, {**cfg.to_meta(), 'kind': 'params'})
 "

@@ -31,6 +31,7 @@ args = ap.parse_args()
 SNAPS = tuple(float(v) for v in args.snaps.split(","))
 out = Path(args.out)
 # The synthesizer's curves are not used here, only the exact and warp ones; it sets the size.
+NOTE = "; the network only sets the size, its curves are not used"
 if args.size == 64:
     synth = jp.load_synthesizer()
 else:
@@ -62,8 +63,8 @@ lines = [
     "Worst no-feedforward equilibrium error of the rescaling warp against the oracle's",
     "(generalized error; cases where the oracle has one, of all), by how far the sampled",
     "points are drawn toward the car's centre (snap 1: the geometric warp). Written by",
-    f"`python docs/ablation/warp_reference.py {' '.join(sys.argv[1:])}`"
-    f" ({args.size} x {args.size} px).",
+    f"`{' '.join(['python', 'docs/ablation/warp_reference.py', *sys.argv[1:]])}`"
+    f" ({args.size} x {args.size} px{'' if args.size == 64 else NOTE}).",
     "",
     "| cases | s̄ (m) | oracle has one | " + " | ".join(f"snap {s:g}" for s in SNAPS) + " |",
     "|---|---|---|" + "---|" * len(SNAPS),
@@ -77,7 +78,8 @@ lines += [
     "",
     "The same warp's worst equilibrium error *with* feedforward (u = 0) against s̄ (the target:",
     "5 %), and its ε2 as `jaxpix analyze` measures the learned one's (generalized error,",
-    f"{openloop.EPS2_CASE[0]}/{openloop.EPS2_CASE[1]}, s̄ = 10 m, x2 in {openloop.EPS2_REGION} m;"
+    f"{openloop.EPS2_CASE[0]}/{openloop.EPS2_CASE[1]}, s̄ = 10 m, x2 in "
+    f"[{openloop.EPS2_REGION[0]:g}, {openloop.EPS2_REGION[1]:g}] m;"
     " the target: 468 N):",
     "",
     "| cases | s̄ (m) | " + " | ".join(f"snap {s:g}" for s in SNAPS) + " |",
