@@ -85,7 +85,7 @@ def analyze(out_dir, settings: AnalyzeSettings | None = None, *, progress: bool 
     c = next(r["c"] for r in rows if r["id"] == "A5")
     k = streets.index(cfg.street)
     lemma = _lemma1(dyn, c)
-    theory, x2_dom, u_star = _theorem2(curves, cfg, k, dyn)
+    theory, x2_dom, u_star, u_hat = _theorem2(curves, cfg, k, dyn)
     scene = jp.Scene(camera, jp.get_street(cfg.street), leader)
     summ, x0s, empirical = _empirical(scene, synth, cfg, dyn, gain, out, progress)
     report = {
@@ -103,7 +103,7 @@ def analyze(out_dir, settings: AnalyzeSettings | None = None, *, progress: bool 
         "seconds": time.perf_counter() - t0,
     }
     _plot_assumptions(curves, k, out / "assumptions.png", cfg.controller)
-    _plot_uub(x2_dom, u_star, theory, x0s, summ, dyn, out / "uub.png")
+    _plot_uub(x2_dom, u_star, u_hat, theory, x0s, summ, dyn, out / "uub.png")
     report = json_ready(report)
     write_json(out / "report.json", report, indent=1)
     atomic_write(out / "report.md", lambda t: Path(t).write_text(markdown(report)))
@@ -170,7 +170,7 @@ def _theorem2(curves, cfg: AnalyzeSettings, k: int, dyn):
     """Theorem 2's radius and bound from the exact control of street ``k`` and ε2, both over
     the swept x2 region: the proof needs |u - u*| <= ε2 wherever it evaluates Φ and V, so the
     domain is that region (holding x2 = 0), not the whole measured grid. Returns the result
-    and the domain's x2 (m) and exact control (N)."""
+    and the domain's x2 (m), exact and learned control (N)."""
     gen = cfg.controller is jp.ErrorKind.GENERALIZED
     u_star = curves.u_star_gen[k] if gen else curves.u_star_plain[k]
     u_hat = curves.u_hat_gen[k] if gen else curves.u_hat_plain[k]
@@ -205,7 +205,7 @@ def _theorem2(curves, cfg: AnalyzeSettings, k: int, dyn):
         # how much smaller the learned error would have to be for a bound on this domain
         part["bound_scale"] = bound_scale(x2, star, part["eps2_N"], **kw)
         part["pointwise"]["bound_scale"] = bound_scale(x2, star, env, **kw)
-    return theory, x2, u_star_r
+    return theory, x2, u_star_r, u_hat[region]
 
 
 def _empirical(scene, synth, cfg: AnalyzeSettings, dyn, gain, out: Path, progress: bool):
@@ -335,16 +335,17 @@ def _plot_assumptions(curves, k, path, kind):
     save_figure(path, fig)
 
 
-def _plot_uub(x2, u_star, theory, x0s, summ, dyn, path):
-    """Where Φ > 0 over Theorem 2's domain (``x2`` in m, the exact control ``u_star`` in N
-    there), the radii, and the empirical bound."""
+def _plot_uub(x2, u_star, u_hat, theory, x0s, summ, dyn, path):
+    """Where Φ > 0 over Theorem 2's domain (``x2`` in m, the exact and learned control
+    ``u_star`` and ``u_hat`` in N there), the radii, and the empirical bound; beside it the
+    learned error per x2, against |u*|, the scalar ε2 and the pointwise factor's envelope."""
     order = np.argsort(x2)
-    x2 = x2[order]
+    x2, u_star, u_hat = x2[order], u_star[order], u_hat[order]
     x3 = np.linspace(-15, 15, 241)
     X2, X3 = np.meshgrid(x2, x3)
-    phi, _ = bound_terms((X2, X3), u_star[order], theory["eps2_N"], dyn.m2, dyn.alpha2,
+    phi, _ = bound_terms((X2, X3), u_star, theory["eps2_N"], dyn.m2, dyn.alpha2,
                          theory["w3"])  # fmt: skip
-    fig, ax = figure(figsize=(7, 5))
+    fig, (ax, ax2) = figure(1, 2, figsize=(13, 5), gridspec_kw={"width_ratios": [7, 5]})
     ax.contourf(X2, X3, (phi > 0).astype(float), levels=[0.5, 1.5], colors=["#f4c7c3"])
     ax.contour(X2, X3, phi, levels=[0.0], colors="r", linewidths=0.8)
     t = np.linspace(0, 2 * np.pi, 200)
@@ -358,7 +359,7 @@ def _plot_uub(x2, u_star, theory, x0s, summ, dyn, path):
     ub = np.asarray(summ.ultimate_bound_state)
     ok = ~np.asarray(summ.collided) & np.asarray(summ.finite)
     sc = ax.scatter(x0s[:, 1], x0s[:, 2], c=np.where(ok, ub, np.nan), s=18, cmap="viridis")
-    fig.colorbar(sc, label="empirical tail sup ||(x2, x3)|| per initial state")
+    fig.colorbar(sc, ax=ax, label="empirical tail sup ||(x2, x3)|| per initial state")
     if ok.any():
         e = float(ub[ok].max())
         ax.plot(e * np.cos(t), e * np.sin(t), "g-", label=f"empirical ultimate bound: {e:.2f}")
@@ -368,6 +369,23 @@ def _plot_uub(x2, u_star, theory, x0s, summ, dyn, path):
     ax.set_ylabel("x3 = v̄ - v2 (m/s)")
     ax.set_title("Theorem 2: shaded where the bound allows dV/dt > 0", fontsize=9)
     ax.legend(fontsize=7, loc="lower left")
+    fbar2, fmax = float(dyn.fbar2), float(dyn.force_max)
+    applied = lambda u: fbar2 - np.clip(fbar2 - u, -fmax, fmax)  # noqa: E731
+    du_lim = np.abs(applied(u_hat) - applied(u_star))
+    ax2.semilogy(x2, np.abs(u_star), "k-", label="|u*|, exact")
+    ax2.semilogy(x2, np.maximum(np.abs(u_hat - u_star), 1.0), "r-", lw=3, alpha=0.5,
+                 label="|û - u*|, asked")  # fmt: skip
+    ax2.semilogy(x2, np.maximum(du_lim, 1.0), "b-", label="the same, applied (actuator's limit)")
+    ax2.axhline(theory["eps2_N"], color="r", ls=":", label=f"scalar ε2 {theory['eps2_N']:.0f} N")
+    f = theory["actuator_limited"]["pointwise"]["bound_scale"]
+    if f:
+        env = f * error_envelope(x2, du_lim)
+        ax2.semilogy(x2, np.maximum(env, 1.0), "b--",
+                     label=f"applied error x {f:.2f}: a bound is established")  # fmt: skip
+    ax2.set_xlabel("x2 = s̄ - s (m)")
+    ax2.set_ylabel("force (N; errors below 1 N drawn at 1)")
+    ax2.set_title("The learned error per spacing (what ε2 pointwise uses)", fontsize=9)
+    ax2.legend(fontsize=7)
     fig.tight_layout()
     save_figure(path, fig)
 
