@@ -190,14 +190,12 @@ def _theorem2(curves, cfg: AnalyzeSettings, k: int, dyn):
     # and of u*'s sign (clip is monotone), and |applied(u) - applied(u*)| <= |u - u*| (clip
     # is 1-Lipschitz). Its ε2 ignores the part of the error the actuator never applies.
     assert dyn.feedforward, "Theorem 2's subsystem has the cruise force fed forward"
-    fbar2, fmax = float(dyn.fbar2), float(dyn.force_max)
-    applied = lambda u: fbar2 - np.clip(fbar2 - np.asarray(u, float), -fmax, fmax)  # noqa: E731
-    lim_star = applied(u_star_r)  # CarFollowing.applied, in float64
-    eps2_lim = float(np.max(np.abs(applied(u_hat[region]) - lim_star)))
-    theory["actuator_limited"] = theorem2(x2, lim_star, eps2_lim, m2=dyn.m2, alpha2=dyn.alpha2)
+    lim_star = _applied(dyn, u_star_r)
+    du, du_lim = np.abs(u_hat[region] - u_star_r), np.abs(_applied(dyn, u_hat[region]) - lim_star)
+    theory["actuator_limited"] = theorem2(x2, lim_star, float(du_lim.max()), m2=dyn.m2,
+                                          alpha2=dyn.alpha2)  # fmt: skip
     # The proof bounds the error state by state: the measured error at each spacing, not its
     # maximum, is what it needs (jaxpix.uub's docstring)
-    du, du_lim = np.abs(u_hat[region] - u_star_r), np.abs(applied(u_hat[region]) - lim_star)
     kw = {"m2": dyn.m2, "alpha2": dyn.alpha2}
     for part, star, d in ((theory, u_star_r, du), (theory["actuator_limited"], lim_star, du_lim)):
         env = error_envelope(x2, d)
@@ -206,6 +204,13 @@ def _theorem2(curves, cfg: AnalyzeSettings, k: int, dyn):
         part["bound_scale"] = bound_scale(x2, star, part["eps2_N"], **kw)
         part["pointwise"]["bound_scale"] = bound_scale(x2, star, env, **kw)
     return theory, x2, u_star_r, u_hat[region]
+
+
+def _applied(dyn, u):
+    """The force error the plant applies for ``u`` (N), with the cruise force fed forward:
+    ``CarFollowing.applied`` in float64."""
+    fbar2, fmax = float(dyn.fbar2), float(dyn.force_max)
+    return fbar2 - np.clip(fbar2 - np.asarray(u, float), -fmax, fmax)
 
 
 def _empirical(scene, synth, cfg: AnalyzeSettings, dyn, gain, out: Path, progress: bool):
@@ -369,9 +374,7 @@ def _plot_uub(x2, u_star, u_hat, theory, x0s, summ, dyn, path):
     ax.set_ylabel("x3 = v̄ - v2 (m/s)")
     ax.set_title("Theorem 2: shaded where the bound allows dV/dt > 0", fontsize=9)
     ax.legend(fontsize=7, loc="lower left")
-    fbar2, fmax = float(dyn.fbar2), float(dyn.force_max)
-    applied = lambda u: fbar2 - np.clip(fbar2 - u, -fmax, fmax)  # noqa: E731
-    du_lim = np.abs(applied(u_hat) - applied(u_star))
+    du_lim = np.abs(_applied(dyn, u_hat) - _applied(dyn, u_star))
     ax2.semilogy(x2, np.abs(u_star), "k-", label="|u*|, exact")
     ax2.semilogy(x2, np.maximum(np.abs(u_hat - u_star), 1.0), "r-", lw=3, alpha=0.5,
                  label="|û - u*|, asked")  # fmt: skip

@@ -43,8 +43,7 @@ def bound_terms(x2g, u_star, eps2, m2, alpha2, w3):
     """Φ and V on the grid (x2 along axis 1 of the inputs' meshgrid), w1 = 1; ``eps2`` one
     force or one per x2 (N)."""
     X2, X3 = x2g
-    eps2 = np.asarray(eps2, float)
-    eps2 = eps2[None] if eps2.ndim == 1 else eps2
+    eps2 = np.asarray(eps2, float)  # one per x2 broadcasts along the grid's last axis
     a = alpha2 / m2
     ax3 = np.abs(X3)
     phi = -ax3 * ((2 * a * w3 - 2 / a) * ax3 - 2 * (w3 / m2) * eps2)
