@@ -200,8 +200,17 @@ def misuse_dir(tmp_path_factory):
 
 @pytest.mark.parametrize("argv, says", MISUSED, ids=[" ".join(a)[:40] for a, _ in MISUSED])
 def test_misused_options_are_refused_before_any_work(argv, says, misuse_dir, monkeypatch):
+    import importlib
+    import pkgutil
+
+    import jaxpix
     from jaxpix import closedloop, renderer
     from jaxpix.train import loop
+
+    # every module imported first: one imported under the patches below would bind no_work
+    # for good (``from jaxpix.renderer import render_background``) and break later tests
+    for mod in pkgutil.walk_packages(jaxpix.__path__, "jaxpix."):
+        importlib.import_module(mod.name)
 
     def no_work(*args, **kwargs):  # reaching the work means the check came too late
         raise AssertionError(f"jaxpix {' '.join(argv)} started work before refusing")
@@ -261,6 +270,7 @@ def _api_cases():
     import numpy as np
 
     import jaxpix as jp
+    from jaxpix.analysis import fig9
     from jaxpix.renderer import draw_leader, render_background
     from jaxpix.tuning import CostConfig
 
@@ -349,6 +359,12 @@ def _api_cases():
                                                      np.r_[np.ones(8), np.inf],
                                                      m2=1500.0, alpha2=60.0),
          "eps2 must be finite and >= 0 N, got inf"),
+        ("a warp snap above 1", lambda: jp.WarpReference(snap=1.5).check(cam), "snap must lie"),
+        ("a warp reference from a frame alone", lambda: jp.WarpReference()(scene, y, 10.0, 0.0),
+         "WarpReference needs the true spacing"),
+        ("a warp grid by a wrong name", lambda: jp.WarpReference(grid="linear"), "sampler grid"),
+        ("an unknown Fig. 9 reference", lambda: fig9.run("fig9-unwritten", references=("warps",)),
+         "unknown reference 'warps'; use oracle, learned or warp"),
         ("a reversing leader", lambda: jp.plant("road", vbar=-5.0).check(), "vbar must lie in (0"),
         ("no trajectory", lambda: jp.summarize(None, 10.0), "summarize needs a jaxpix.Trajectory"),
         ("mixed pytrees", lambda: jp.stack([one, ld]), "stack needs items of one kind"),
