@@ -144,9 +144,12 @@ def run(
     controllers=("plain", "generalized"),
     checkpoint=None,
     size=None,
+    warp_snap: float = 0.85,
     progress=True,
 ) -> list[dict]:
-    """Run every (reference, controller) over cases x sbars; write the table and figure."""
+    """Run every (reference, controller) over cases x sbars; write the table and figure.
+    ``references``: any of ``oracle``, ``learned`` and ``warp`` (``jaxpix.WarpReference``
+    with ``warp_snap``: appearance flow's construction with the true spacing, a diagnostic)."""
     from tqdm.auto import tqdm
 
     out = Path(out_dir)
@@ -155,6 +158,9 @@ def run(
             f"the statistics window starts at {scenario.window[0]:g} s, after the "
             f"{scenario.duration:g} s run ends; run longer or give an earlier window"
         )
+    unknown = sorted(set(references) - {"oracle", "learned", "warp"})
+    if unknown:
+        raise jp.JaxpixError(f"unknown reference {unknown[0]!r}; use oracle, learned or warp")
     synth = jp.load_synthesizer(checkpoint) if "learned" in references else None
     size = size or (synth.config.size if synth is not None else 64)
     camera = jp.Camera(width=size, height=size)
@@ -171,6 +177,8 @@ def run(
     refs = {"oracle": jp.OracleReference()}
     if synth is not None:
         refs["learned"] = jp.LearnedReference(synth.check(camera), background="synth")
+    if "warp" in references:
+        refs["warp"] = jp.WarpReference(snap=warp_snap).check(camera)
     rows, curves = [], []
     jobs = [(r, k) for r in references for k in controllers]
     batch = (scenes, dyns, init, combos)
@@ -258,7 +266,7 @@ def _plot(curves, path, sbars, controllers, scenario):
         ax.plot(
             t,
             s,
-            ls="-" if ref == "learned" else ":",
+            ls={"learned": "-", "warp": "-."}.get(ref, ":"),
             lw=1.2,
             label=f"{ref} {street} {colour}",
             color=("C0", "C1", "C2", "C3", "C4", "C5")[cases.index((street, colour)) % 6],
@@ -316,7 +324,9 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("-o", "--output", default="fig9")
     ap.add_argument("--scenario", choices=sorted(SCENARIOS), default="seed")
-    ap.add_argument("--references", default="oracle,learned")
+    ap.add_argument("--references", default="oracle,learned", help="of oracle, learned, warp")
+    ap.add_argument("--warp-snap", type=float, default=0.85, help="the warp reference's snap")
+    ap.add_argument("--size", type=int, help="image size (px; default: the synthesizer's, or 64)")
     ap.add_argument("--checkpoint", help="synthesizer directory (default: the shipped one)")
     ap.add_argument("--duration", type=float, help="seconds (default: the scenario's)")
     ap.add_argument("--fps", type=float, help="frames per second (default: the scenario's)")
@@ -328,6 +338,8 @@ def main() -> None:
         scenario=sc,
         references=tuple(args.references.split(",")),
         checkpoint=args.checkpoint,
+        size=args.size,
+        warp_snap=args.warp_snap,
     )
     print(markdown(rows))
 

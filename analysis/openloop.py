@@ -331,6 +331,9 @@ def summarize_control(rows: list[dict]) -> list[dict]:
                     if all("max_du_outside_car_N" in r for r in sel) else None,
                     "worst_eq_noff_warp_rel": worst_noff(sel, "eq_noff_warp_rel_error")
                     if all("eq_noff_warp_rel_error" in r for r in sel) else None,
+                    # no equilibrium without feedforward: no spacing it pulls in from
+                    "min_pull_in_to_m": min(r["pull_in_to_m"] or 0.0 for r in sel),
+                    "min_pull_in_to_oracle_m": min(r["pull_in_to_oracle_m"] or 0.0 for r in sel),
                     "sign_ok": all(r["sign_ok"] for r in sel),
                     "sign_ok_where_oracle": all(r["sign_ok_where_oracle"] for r in sel),
                     "oracle_sign_ok": all(r["oracle_sign_ok"] for r in sel),
@@ -381,8 +384,9 @@ def control_markdown(summary: list[dict], targets: list[dict]) -> str:
         "ff, worst | without ff vs oracle, worst | oracle has one (cases) | 5 % of it in "
         "force, smallest (N) | abs(u - u*) there over that 5 %, worst case | sign right | "
         "where the oracle's is | oracle's sign | max abs(u - u*) from pixels away from the "
-        "car (N) | rescaling warp: without ff vs oracle, worst |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "car (N) | rescaling warp: without ff vs oracle, worst | pulls in without ff up to "
+        "(m), smallest: learned / oracle |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     lines += [
         f"| {r['split']} ({r['cases']}) | {r['kind']} | {r['sbar_m']:g} | {r['max_du_N']:.0f} "
@@ -392,7 +396,8 @@ def control_markdown(summary: list[dict], targets: list[dict]) -> str:
         f"| {num(r['worst_du_over_noff_tolerance'], '.2g')} "
         f"| {yes(r['sign_ok'])} | {yes(r['sign_ok_where_oracle'])} | {yes(r['oracle_sign_ok'])} "
         f"| {opt(r['max_du_outside_car_N'], lambda v: f'{v:.0f}')} "
-        f"| {opt(r['worst_eq_noff_warp_rel'], pct)} |"
+        f"| {opt(r['worst_eq_noff_warp_rel'], pct)} "
+        f"| {r['min_pull_in_to_m']:.1f} / {r['min_pull_in_to_oracle_m']:.1f} |"
         for r in summary
     ]
     lines += ["", "| target | measured | limit | met |", "|---|---|---|---|"]
@@ -402,9 +407,14 @@ def control_markdown(summary: list[dict], targets: list[dict]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def plot_control(curves: ControlCurves, path: Path, picks) -> Path:
+def plot_control(curves: ControlCurves, path: Path, picks, fbar2: float | None = None) -> Path:
     """-u(s) (the follower force the controller asks for, N): learned (solid) against exact
-    (dotted), generalized error, one panel per s̄, for the cases in ``picks``."""
+    (dotted), generalized error, one panel per s̄, for the cases in ``picks``; grey, the
+    cruise force ``fbar2`` (default: the road plant's), which -u must beat for a
+    no-feedforward follower to gain on a leader at cruise."""
+    if fbar2 is None:
+        dyn = jp.CarFollowing()
+        fbar2 = float(dyn.alpha2 * dyn.vbar)
     n = len(curves.sbars)
     fig, axes = figure(1, n, figsize=(3.4 * n, 3.4), sharey=True, squeeze=False)
     for j, sbar in enumerate(curves.sbars):
@@ -416,11 +426,12 @@ def plot_control(curves: ControlCurves, path: Path, picks) -> Path:
             ax.plot(curves.s, -curves.hat["generalized"][i, j], "-", color=col, lw=1.0,
                     label=f"{case.street} {case.colour} at {case.position:g} m")  # fmt: skip
         ax.axhline(0, color="k", lw=0.6)
+        ax.axhline(fbar2, color="grey", lw=0.8)
         ax.axvline(sbar, color="k", ls="--", lw=0.6)
         ax.set_ylim(-4000, 4000)
         ax.set_title(f"s̄ = {sbar:g} m", fontsize=9)
         ax.set_xlabel("spacing s (m)")
-    axes[0, 0].set_ylabel("follower force -u (N); dotted: exact")
+    axes[0, 0].set_ylabel("follower force -u (N); dotted: exact; grey: cruise")
     axes[0, -1].legend(fontsize=7)
     fig.tight_layout()
     save_figure(path, fig)

@@ -50,6 +50,7 @@ from jaxpix.reference import (
     LearnedReference,
     OracleReference,
     ReferenceKind,
+    WarpReference,
     make_reference,
 )
 from jaxpix.renderer import draw_leader, render, render_background
@@ -129,6 +130,7 @@ __all__ = [
     # reference and control
     "AbstractReference",
     "OracleReference",
+    "WarpReference",
     "LearnedReference",
     "BackgroundSource",
     "ReferenceKind",

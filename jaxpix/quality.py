@@ -32,6 +32,13 @@ error, in one jitted, vmapped program per case. ``control_metrics`` reduces a cu
   and the rendered background as y0. One reference warp, not a bound: what resampling the
   frame's car costs at this resolution when all else is perfect (a far car is a pixel or
   two wide, and resampling it blurs it into the street);
+* ``pull_in_to_m``: from the no-feedforward equilibrium outward, the spacing up to which the
+  pixel force alone still beats the cruise force, -û > fbar2 (the first root of û + fbar2
+  above ``eq_noff_m``; the grid's last spacing where there is none; None without an
+  equilibrium):
+  with both cars at cruise, a follower farther than this loses ground, so a no-feedforward
+  loop whose transient swings past it runs away. ``pull_in_to_oracle_m`` is the oracle's
+  (``pull_in_to_warp_m`` the warp's);
 * ``sign_ok``: whether û pushes the right way, û (s - s̄) < 0 (follower force -û accelerates
   when too far), at every grid spacing at least ``margin`` m from s̄; ``wrong_sign_m``: the
   spacings where it does not. At 64 x 64 the exact generalized curve itself wiggles through
@@ -117,7 +124,8 @@ def rescaling_flow(sil_ref, spacing, sbar, grid=None, snap: float = 1.0):
     behind the rear face, where the exact ratio is (s̄ + dz) / (s + dz): the approximation is
     good for a far car (dz << s) and off for the cabin of a near one. ``snap`` < 1 draws the
     sampled points toward the car's centre c (the mean of its pixel centres, weighted by
-    ``sil_ref``): (c + snap (p - c)) s̄ / s, sampling a far car from its inner, purer pixels.
+    ``sil_ref``): (c + snap (p - c)) s̄ / s, sampling a far car from its inner, purer pixels
+    (snap 0: every pixel of the reference car from the frame's car centre, its purest colour).
     Not a bound on what a network can do; the force that resampling the frame's car gives at
     this resolution, where a far car is a pixel or two."""
     h, w = sil_ref.shape
@@ -197,8 +205,8 @@ def control_curves(
         raise JaxpixError("sbars must be a non-empty 1-D list of desired spacings > 0 metres")
     camera = Camera(width=synth.config.size, height=synth.config.size)
     dyn = CarFollowing() if dynamics is None else dynamics
-    if not 0 < warp_snap <= 1:
-        raise JaxpixError(f"warp_snap must be in (0, 1] (1: the geometric warp), got {warp_snap!r}")
+    if not 0 <= warp_snap <= 1:
+        raise JaxpixError(f"warp_snap must be in [0, 1] (1: the geometric warp), got {warp_snap!r}")
     run = _program(camera, gain, float(s0), float(dyn.force_max), float(warp_snap))
     out = []
     for case in tqdm(cases, desc="control curves", unit="case", disable=not progress):
@@ -233,6 +241,27 @@ def equilibria(s, u, sbar: float, fbar2: float, near_noff: float | None = None):
     return eq_ff, eq_noff
 
 
+def pull_in_limit(s, u, fbar2: float, eq_noff: float | None) -> float | None:
+    """The spacing (m) up to which, from the no-feedforward equilibrium ``eq_noff`` outward,
+    -u exceeds the cruise force ``fbar2`` (N): the first root of u + fbar2 above ``eq_noff``
+    (linearly interpolated), ``inf`` where -u stays above it to the grid's end, None where
+    there is no equilibrium."""
+    if eq_noff is None:
+        return None
+    s, r = np.asarray(s, float), np.asarray(u, float) + fbar2
+    above = s > eq_noff
+    if not above.any():
+        return float("inf")
+    i0 = int(np.argmax(above))  # the first grid spacing past the equilibrium
+    up = np.nonzero(r[i0:] >= 0)[0]
+    if up.size == 0:
+        return float("inf")
+    k = i0 + int(up[0])
+    if k == i0:  # within one grid step of the equilibrium (a touching root)
+        return float(eq_noff)
+    return float(np.interp(0.0, [r[k - 1], r[k]], [s[k - 1], s[k]]))
+
+
 def wrong_sign(s, u, sbar: float, margin: float = 1.0) -> np.ndarray:
     """Spacings at least ``margin`` m from s̄ where u does not push toward s̄."""
     s, u = np.asarray(s, float), np.asarray(u, float)
@@ -264,6 +293,11 @@ def control_metrics(
     dyn = CarFollowing() if dynamics is None else dynamics
     fbar2 = float(dyn.alpha2 * dyn.vbar)
     sat = lambda u: np.clip(u, -float(dyn.force_max), float(dyn.force_max))  # noqa: E731
+
+    def pull_in(u, eq):  # capped at the grid's end: JSON has no infinity
+        v = pull_in_limit(curves.s, u, fbar2, eq)
+        return None if v is None else min(v, float(curves.s[-1]))
+
     rows = []
     for i, case in enumerate(curves.cases):
         for j, sbar in enumerate(curves.sbars):
@@ -290,6 +324,7 @@ def control_metrics(
                     extra["max_du_warp_N"] = float(np.abs(w - star).max())
                     extra["eq_ff_warp_rel_error"] = rel(w_ff, float(sbar))
                     extra["eq_noff_warp_rel_error"] = rel(w_noff, o_noff)
+                    extra["pull_in_to_warp_m"] = pull_in(w, w_noff)
                 rows.append({
                     **dataclasses.asdict(case),
                     "sbar_m": float(sbar),
@@ -307,6 +342,8 @@ def control_metrics(
                     "noff_tolerance_N": tol,
                     "du_at_noff_N": du_noff,
                     "du_over_noff_tolerance": du_noff / tol if tol else None,
+                    "pull_in_to_m": pull_in(hat, h_noff),
+                    "pull_in_to_oracle_m": pull_in(star, o_noff),
                     "sign_ok": bool(bad.size == 0),
                     "wrong_sign_m": [float(v) for v in bad[:20]],
                     "sign_ok_where_oracle": bool(np.setdiff1d(bad, bad_star).size == 0),

@@ -12,6 +12,7 @@ import abc
 import enum
 from typing import Self
 
+import jax.numpy as jnp
 from flax import struct
 from jaxtyping import Array, Float
 
@@ -20,7 +21,7 @@ from jaxpix.errors import JaxpixError, as_enum, check_range, check_type
 from jaxpix.layers import Autodiff, materialize
 from jaxpix.renderer import draw_leader, render_background
 from jaxpix.scene import Scene
-from jaxpix.synthesizer import Synthesizer
+from jaxpix.synthesizer import SamplerGrid, Synthesizer, warp
 
 Image = Float[Array, "H W 3"]
 
@@ -117,6 +118,48 @@ class LearnedReference(AbstractReference):
         # it in its own fusion, and the two copies could differ in the last bit
         y = materialize(y)
         return y, self.synth(y, sbar), self._y0(y, lambda: bg)
+
+
+@struct.dataclass
+class WarpReference(AbstractReference):
+    """A diagnostic reference: appearance flow's own construction with everything else exact.
+    ``ybar`` is the exact reference, except on the reference car's pixels, which are the
+    frame resampled by the rescaling warp (``quality.rescaling_flow``: the frame's car scaled
+    by s / s̄ about the image centre, the sampled points drawn toward the car's centre by
+    ``snap`` in [0, 1], 1 being the geometric warp, 0 the whole car from the frame's car
+    centre); ``y0`` is the exact background.
+
+    It reads the true spacing, so it is not a reference from pixels alone (``__call__``
+    refuses): it is what a synthesizer that warps the frame's car as well as geometry allows
+    would give at this resolution, a ceiling of the construction, not a bound on a network
+    (a network may blend where a warp can only resample)."""
+
+    snap: float | Float[Array, ""] = 1.0
+    grid: SamplerGrid = struct.field(pytree_node=False, default=SamplerGrid.PIXEL_CENTRES)
+
+    def __post_init__(self):
+        object.__setattr__(self, "grid", as_enum(SamplerGrid, self.grid, "sampler grid"))
+
+    def check(self, camera: Camera) -> WarpReference:
+        check_range("snap", self.snap, 0.0, 1.0, fix="1 is the geometric warp, 0 the car's centre")
+        return self
+
+    def __call__(self, scene: Scene, y, sbar, position):
+        raise JaxpixError(
+            "WarpReference needs the true spacing, which a frame alone does not give; use its "
+            "observe(scene, spacing, sbar, position), as jaxpix.simulate does"
+        )
+
+    def observe(self, scene: Scene, spacing, sbar, position):
+        from jaxpix.quality import rescaling_flow  # quality -> control -> this module
+
+        bg = render_background(scene.camera, scene.street, position)
+        y, _ = draw_leader(scene.camera, scene.leader, spacing, bg)
+        ybar, sil_bar = draw_leader(scene.camera, scene.leader, sbar, bg)
+        y = materialize(y)
+        flow = rescaling_flow(sil_bar, spacing, sbar, self.grid, self.snap)
+        car = warp(y, flow, self.grid)
+        return y, jnp.where((sil_bar > 0)[..., None], car, ybar), bg
 
 
 def check_reference_type(reference) -> None:

@@ -295,6 +295,33 @@ def test_oracle_against_itself_scores_zero():
     assert worst_noff(control_metrics(flat, dynamics=dyn)) == np.inf
 
 
+def test_pull_in_limit_on_curves_with_known_roots():
+    # -u - fbar2 = c (s - 25)(55 - s): the no-feedforward equilibrium at 25 m, the force above
+    # the cruise force from there to 55 m and below it beyond
+    from jaxpix.dynamics import CarFollowing
+    from jaxpix.quality import pull_in_limit
+
+    dyn = CarFollowing()
+    fbar2 = float(dyn.alpha2 * dyn.vbar)
+    s = np.arange(4.0, 80.0 + 1e-9, 0.5)
+    hat = -fbar2 - 2.0 * (s - 25.0) * (55.0 - s)
+    star = -fbar2 - 3.0 * (s - 24.0)  # beats the cruise force to the grid's end
+    assert pull_in_limit(s, hat, fbar2, 25.0) == pytest.approx(55.0)
+    assert pull_in_limit(s, star, fbar2, 24.0) == np.inf
+    assert pull_in_limit(s, hat, fbar2, None) is None
+    # off the grid points: the root between two of them, linearly interpolated
+    s2 = np.arange(4.3, 80.0, 0.7)
+    got = pull_in_limit(s2, -fbar2 - 2.0 * (s2 - 25.0) * (55.0 - s2), fbar2, 25.0)
+    assert abs(got - 55.0) < 0.7 and got != 55.0
+    curves = ControlCurves((Case("downtown", "red"),), np.array([20.0]), s,
+                           {k: star[None, None] for k in ("plain", "generalized")},
+                           {k: hat[None, None] for k in ("plain", "generalized")})  # fmt: skip
+    (row, _) = control_metrics(curves, dynamics=dyn)
+    assert row["eq_noff_m"] == pytest.approx(25.0) and row["pull_in_to_m"] == pytest.approx(55.0)
+    assert row["pull_in_to_oracle_m"] == 80.0  # capped at the grid's end
+    assert "pull_in_to_warp_m" not in row
+
+
 def test_eps2_is_the_analysed_case_and_region_only():
     # jaxpix analyze's ε2: harbour/red at its trained position, s̄ = 10 m, x2 = s̄ - s in
     # [-6, 4] m; errors anywhere else (another case, position, s̄ or spacing) do not count
@@ -364,6 +391,45 @@ def test_a_synthesizer_that_copies_its_input_has_the_known_curve():
                                     (s, (np.nan,), "sbars")):  # fmt: skip
         with pytest.raises(jp.JaxpixError, match=match):
             control_curves(synth, cases, bad_sbars, bad_s)
+
+
+def test_warp_reference_in_the_loop_is_the_warp_curve():
+    # the closed loop's WarpReference (observe, then the pixel controller) gives the force of
+    # control_curves' warp curve, which builds the same warp in its own program
+    from jaxpix.dynamics import CarFollowing
+
+    synth = _random_synth(zero_head=True)
+    case, sbar, snap = Case("harbour", "red", 50.0), 10.0, 0.7
+    s = np.array([6.0, 10.0, 17.0])
+    curves = control_curves(synth, (case,), (sbar,), s, warp_snap=snap)
+    cam = jp.Camera(width=16, height=16)
+    scene = jp.Scene(cam, jp.get_street(case.street), jp.get_leader(case.colour))
+    dyn = CarFollowing(sbar=sbar)
+    ref = jp.WarpReference(snap=snap).check(cam)
+
+    @jax.jit
+    def force(kind_is_plain, spacing):
+        x = dyn.error_state(jp.InitialState(spacing, dyn.vbar, dyn.vbar))
+        obs = jp.observe(scene, dyn, ref, x, case.position, 0.1)
+        plain = jp.PixelController(jp.PAPER_GAIN, "plain")(obs)
+        generalized = jp.PixelController(jp.PAPER_GAIN, "generalized")(obs)
+        return jnp.where(kind_is_plain, plain, generalized)
+
+    for kind in ("plain", "generalized"):
+        got = [float(force(kind == "plain", v)) for v in s]
+        np.testing.assert_allclose(got, curves.warp[kind][0, 0], rtol=1e-4, atol=0.5)
+        # and not the exact curve: the warp differs from the oracle away from s̄
+        assert np.abs(np.asarray(got) - curves.star[kind][0, 0]).max() > 50
+    # at s = s̄ the geometric warp's reference is the oracle's, pixel for pixel
+    x = dyn.error_state(jp.InitialState(sbar, dyn.vbar, dyn.vbar))
+    warp_obs = jp.observe(scene, dyn, jp.WarpReference(), x, case.position, 0.1)
+    oracle_obs = jp.observe(scene, dyn, jp.OracleReference(), x, case.position, 0.1)
+    np.testing.assert_allclose(warp_obs.ybar, oracle_obs.ybar, atol=1e-5)
+    np.testing.assert_allclose(warp_obs.y0, oracle_obs.y0, atol=0)
+    with pytest.raises(jp.JaxpixError, match="needs the true spacing"):
+        ref(scene, oracle_obs.y, sbar, 0.0)
+    with pytest.raises(jp.JaxpixError, match="snap"):
+        jp.WarpReference(snap=-0.1).check(cam)
 
 
 def test_car_footprint_is_the_pixels_within_the_margin_of_either_car():
