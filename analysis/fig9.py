@@ -11,7 +11,8 @@ Two scenarios (``SCENARIOS``):
 * ``road``: the road-speed plant, the leader on its cruise throttle from t = 0 to 13.3 m/s;
   60 s at 40 frames per second.
 
-    python -m jaxpix.analysis.fig9 [-o DIR] [--scenario seed|road] [--references oracle,learned]
+    python -m jaxpix.analysis.fig9 [-o DIR] [--scenario seed|road]
+        [--references oracle,learned,warp] [--warp-snap S] [--size PX]
 
 Writes ``fig9.json``, ``fig9.md`` (table) and ``fig9.png`` (spacing against time). Each
 (reference, controller) pair is one vmapped, jitted run over all cases. Per run, over the
@@ -144,12 +145,13 @@ def run(
     controllers=("plain", "generalized"),
     checkpoint=None,
     size=None,
-    warp_snap: float = 0.85,
+    warp_snap: float | None = None,
     progress=True,
 ) -> list[dict]:
     """Run every (reference, controller) over cases x sbars; write the table and figure.
     ``references``: any of ``oracle``, ``learned`` and ``warp`` (``jaxpix.WarpReference``
-    with ``warp_snap``: appearance flow's construction with the true spacing, a diagnostic)."""
+    with ``warp_snap``, default 0.85: appearance flow's construction with the true spacing, a
+    diagnostic; its sampler grid the synthesizer's where one is loaded, else pixel centres)."""
     from tqdm.auto import tqdm
 
     out = Path(out_dir)
@@ -161,6 +163,9 @@ def run(
     unknown = sorted(set(references) - {"oracle", "learned", "warp"})
     if unknown:
         raise jp.JaxpixError(f"unknown reference {unknown[0]!r}; use oracle, learned or warp")
+    if warp_snap is not None and "warp" not in references:
+        raise jp.JaxpixError("warp_snap is read only by the warp reference; add 'warp' to the "
+                             "references (--references oracle,warp) or drop it")  # fmt: skip
     synth = jp.load_synthesizer(checkpoint) if "learned" in references else None
     size = size or (synth.config.size if synth is not None else 64)
     camera = jp.Camera(width=size, height=size)
@@ -178,7 +183,9 @@ def run(
     if synth is not None:
         refs["learned"] = jp.LearnedReference(synth.check(camera), background="synth")
     if "warp" in references:
-        refs["warp"] = jp.WarpReference(snap=warp_snap).check(camera)
+        grid = synth.config.grid if synth is not None else jp.SamplerGrid.PIXEL_CENTRES
+        snap = 0.85 if warp_snap is None else warp_snap
+        refs["warp"] = jp.WarpReference(snap=snap, grid=grid).check(camera)
     rows, curves = [], []
     jobs = [(r, k) for r in references for k in controllers]
     batch = (scenes, dyns, init, combos)
@@ -243,8 +250,8 @@ def _write(out: Path, rows, curves, sbars, controllers, scenario) -> None:
 
 
 def _compare_to_oracle(rows, curves) -> None:
-    """Add ``p95_vs_oracle_m`` to each learned row: the 95th percentile over the whole run of
-    |s_learned(t) - s_oracle(t)| for the same controller, street, colour and s̄."""
+    """Add ``p95_vs_oracle_m`` to each row but the oracle's: the 95th percentile over the
+    whole run of |s(t) - s_oracle(t)| for the same controller, street, colour and s̄."""
     by_key = {c[:5]: c[6] for c in curves}
     for row, c in zip(rows, curves, strict=True):
         oracle = by_key.get(("oracle", *c[1:5]))
@@ -325,7 +332,7 @@ def main() -> None:
     ap.add_argument("-o", "--output", default="fig9")
     ap.add_argument("--scenario", choices=sorted(SCENARIOS), default="seed")
     ap.add_argument("--references", default="oracle,learned", help="of oracle, learned, warp")
-    ap.add_argument("--warp-snap", type=float, default=0.85, help="the warp reference's snap")
+    ap.add_argument("--warp-snap", type=float, help="the warp reference's snap (default 0.85)")
     ap.add_argument("--size", type=int, help="image size (px; default: the synthesizer's, or 64)")
     ap.add_argument("--checkpoint", help="synthesizer directory (default: the shipped one)")
     ap.add_argument("--duration", type=float, help="seconds (default: the scenario's)")

@@ -300,6 +300,12 @@ def worst_noff(rows: list[dict], key: str = "eq_noff_rel_error") -> float:
     return worst(r[key] for r in has)
 
 
+def _smallest(rows, key):
+    """The smallest ``key`` over ``rows``; None where any row has None (or lacks it)."""
+    vals = [r.get(key) for r in rows]
+    return None if not vals or any(v is None for v in vals) else min(vals)
+
+
 def summarize_control(rows: list[dict]) -> list[dict]:
     """Per (split, s̄, kind): the worst case of each metric (a missing root counts as
     infinitely wrong; for the no-feedforward equilibrium, only where the oracle has one) and
@@ -331,9 +337,9 @@ def summarize_control(rows: list[dict]) -> list[dict]:
                     if all("max_du_outside_car_N" in r for r in sel) else None,
                     "worst_eq_noff_warp_rel": worst_noff(sel, "eq_noff_warp_rel_error")
                     if all("eq_noff_warp_rel_error" in r for r in sel) else None,
-                    # no equilibrium without feedforward: no spacing it pulls in from
-                    "min_pull_in_to_m": min(r["pull_in_to_m"] or 0.0 for r in sel),
-                    "min_pull_in_to_oracle_m": min(r["pull_in_to_oracle_m"] or 0.0 for r in sel),
+                    # None where a case has no equilibrium without feedforward to pull in to
+                    "min_pull_in_to_m": _smallest(sel, "pull_in_to_m"),
+                    "min_pull_in_to_oracle_m": _smallest(sel, "pull_in_to_oracle_m"),
                     "sign_ok": all(r["sign_ok"] for r in sel),
                     "sign_ok_where_oracle": all(r["sign_ok_where_oracle"] for r in sel),
                     "oracle_sign_ok": all(r["oracle_sign_ok"] for r in sel),
@@ -370,7 +376,10 @@ def control_targets(rows: list[dict], eps2: float, eps2_today: float = 2342.0) -
             for t, v, lim in checks]  # fmt: skip
 
 
-def control_markdown(summary: list[dict], targets: list[dict]) -> str:
+def control_markdown(summary: list[dict], targets: list[dict], grid_end: float = 80.0) -> str:
+    """control.md: the summary per split and the targets; ``grid_end``: the curves' last
+    spacing (m), where a pull-in limit is shown as a lower bound."""
+
     def pct(v):
         if np.isnan(v):
             return "oracle: none"  # the target is undefined there, not missed
@@ -379,13 +388,15 @@ def control_markdown(summary: list[dict], targets: list[dict]) -> str:
     num = lambda v, f: "–" if np.isnan(v) else format(v, f)  # noqa: E731
     yes = lambda b: "yes" if b else "**no**"  # noqa: E731
     opt = lambda v, f: "–" if v is None else f(v)  # noqa: E731
+    # a limit at the grid's end: the band may go further
+    reach = lambda v: "none" if v is None else (f"≥ {v:.0f}" if v >= grid_end else f"{v:.1f}")  # noqa: E731
     lines = [
         "| cases | error | s̄ (m) | max abs(u - u*) (N) | saturated | RMS (N) | eq. error with "
         "ff, worst | without ff vs oracle, worst | oracle has one (cases) | 5 % of it in "
         "force, smallest (N) | abs(u - u*) there over that 5 %, worst case | sign right | "
         "where the oracle's is | oracle's sign | max abs(u - u*) from pixels away from the "
         "car (N) | rescaling warp: without ff vs oracle, worst | pulls in without ff up to "
-        "(m), smallest: learned / oracle |",
+        "(m), smallest (none: a case has no equilibrium): learned / oracle |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     lines += [
@@ -397,7 +408,7 @@ def control_markdown(summary: list[dict], targets: list[dict]) -> str:
         f"| {yes(r['sign_ok'])} | {yes(r['sign_ok_where_oracle'])} | {yes(r['oracle_sign_ok'])} "
         f"| {opt(r['max_du_outside_car_N'], lambda v: f'{v:.0f}')} "
         f"| {opt(r['worst_eq_noff_warp_rel'], pct)} "
-        f"| {r['min_pull_in_to_m']:.1f} / {r['min_pull_in_to_oracle_m']:.1f} |"
+        f"| {reach(r['min_pull_in_to_m'])} / {reach(r['min_pull_in_to_oracle_m'])} |"
         for r in summary
     ]
     lines += ["", "| target | measured | limit | met |", "|---|---|---|---|"]
@@ -478,7 +489,7 @@ def control_report(synth: jp.Synthesizer, out: Path, *, quick: bool = False,
     report = json_ready({"eps2_s10_N": eps2, "eps2_region_x2_m": EPS2_REGION,
                          "summary": summary, "targets": targets, "rows": rows})  # fmt: skip
     write_json(out / "control.json", report, indent=1)
-    md = control_markdown(summary, targets)
+    md = control_markdown(summary, targets, float(curves.s[-1]))
     atomic_write(out / "control.md", lambda t: Path(t).write_text(md))
     return report
 

@@ -33,11 +33,11 @@ error, in one jitted, vmapped program per case. ``control_metrics`` reduces a cu
   frame's car costs at this resolution when all else is perfect (a far car is a pixel or
   two wide, and resampling it blurs it into the street);
 * ``pull_in_to_m``: from the no-feedforward equilibrium outward, the spacing up to which the
-  pixel force alone still beats the cruise force, -û > fbar2 (the first root of û + fbar2
-  above ``eq_noff_m``; the grid's last spacing where there is none; None without an
-  equilibrium):
-  with both cars at cruise, a follower farther than this loses ground, so a no-feedforward
-  loop whose transient swings past it runs away. ``pull_in_to_oracle_m`` is the oracle's
+  pixel force alone still holds the cruise force, -û > fbar2 (``pull_in_limit``: short of it
+  by at most ``PULL_IN_SLACK`` of it; the grid's last spacing where it holds to the end; None
+  without an equilibrium): with both cars at cruise, a follower farther than this loses
+  ground until the force recovers, if it does, so a no-feedforward loop whose transient
+  swings past it settles far out or runs away. ``pull_in_to_oracle_m`` is the oracle's
   (``pull_in_to_warp_m`` the warp's);
 * ``sign_ok``: whether û pushes the right way, û (s - s̄) < 0 (follower force -û accelerates
   when too far), at every grid spacing at least ``margin`` m from s̄; ``wrong_sign_m``: the
@@ -241,14 +241,20 @@ def equilibria(s, u, sbar: float, fbar2: float, near_noff: float | None = None):
     return eq_ff, eq_noff
 
 
-def pull_in_limit(s, u, fbar2: float, eq_noff: float | None) -> float | None:
+PULL_IN_SLACK = 0.05  # of the cruise force: a shortfall this small does not end the band
+
+
+def pull_in_limit(s, u, fbar2: float, eq_noff: float | None, slack: float | None = None):
     """The spacing (m) up to which, from the no-feedforward equilibrium ``eq_noff`` outward,
-    -u exceeds the cruise force ``fbar2`` (N): the first root of u + fbar2 above ``eq_noff``
-    (linearly interpolated), ``inf`` where -u stays above it to the grid's end, None where
-    there is no equilibrium."""
+    -u holds the cruise force ``fbar2`` (N): where u + fbar2 first rises above ``slack`` N
+    (default ``PULL_IN_SLACK`` x fbar2, so that a dip of a few newtons under the cruise force,
+    which a follower loses next to nothing in, does not end the band), linearly
+    interpolated; ``inf`` where it never does on the grid (also for an equilibrium at the
+    grid's end: nothing past it is known); None where there is no equilibrium."""
     if eq_noff is None:
         return None
-    s, r = np.asarray(s, float), np.asarray(u, float) + fbar2
+    slack = PULL_IN_SLACK * fbar2 if slack is None else float(slack)
+    s, r = np.asarray(s, float), np.asarray(u, float) + fbar2 - slack
     above = s > eq_noff
     if not above.any():
         return float("inf")
@@ -257,7 +263,7 @@ def pull_in_limit(s, u, fbar2: float, eq_noff: float | None) -> float | None:
     if up.size == 0:
         return float("inf")
     k = i0 + int(up[0])
-    if k == i0:  # within one grid step of the equilibrium (a touching root)
+    if k == i0:  # short by more than the slack within one grid step: no band to speak of
         return float(eq_noff)
     return float(np.interp(0.0, [r[k - 1], r[k]], [s[k - 1], s[k]]))
 

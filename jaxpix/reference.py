@@ -136,9 +136,14 @@ class WarpReference(AbstractReference):
 
     snap: float | Float[Array, ""] = 1.0
     grid: SamplerGrid = struct.field(pytree_node=False, default=SamplerGrid.PIXEL_CENTRES)
+    autodiff: Autodiff = struct.field(pytree_node=False, default=Autodiff.REVERSE)
 
     def __post_init__(self):
         object.__setattr__(self, "grid", as_enum(SamplerGrid, self.grid, "sampler grid"))
+        object.__setattr__(self, "autodiff", as_enum(Autodiff, self.autodiff, "autodiff mode"))
+
+    def with_autodiff(self, autodiff: Autodiff) -> WarpReference:
+        return self.replace(autodiff=as_enum(Autodiff, autodiff, "autodiff mode"))
 
     def check(self, camera: Camera) -> WarpReference:
         check_range("snap", self.snap, 0.0, 1.0, fix="1 is the geometric warp, 0 the car's centre")
@@ -158,7 +163,7 @@ class WarpReference(AbstractReference):
         ybar, sil_bar = draw_leader(scene.camera, scene.leader, sbar, bg)
         y = materialize(y)
         flow = rescaling_flow(sil_bar, spacing, sbar, self.grid, self.snap)
-        car = warp(y, flow, self.grid)
+        car = warp(y, flow, self.grid, self.autodiff)
         return y, jnp.where((sil_bar > 0)[..., None], car, ybar), bg
 
 

@@ -365,6 +365,8 @@ def _api_cases():
         ("a warp grid by a wrong name", lambda: jp.WarpReference(grid="linear"), "sampler grid"),
         ("an unknown Fig. 9 reference", lambda: fig9.run("fig9-unwritten", references=("warps",)),
          "unknown reference 'warps'; use oracle, learned or warp"),
+        ("a warp snap without the warp", lambda: fig9.run("fig9-unwritten", warp_snap=0.5),
+         "warp_snap is read only by the warp reference"),
         ("a reversing leader", lambda: jp.plant("road", vbar=-5.0).check(), "vbar must lie in (0"),
         ("no trajectory", lambda: jp.summarize(None, 10.0), "summarize needs a jaxpix.Trajectory"),
         ("mixed pytrees", lambda: jp.stack([one, ld]), "stack needs items of one kind"),

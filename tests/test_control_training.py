@@ -306,18 +306,27 @@ def test_pull_in_limit_on_curves_with_known_roots():
     s = np.arange(4.0, 80.0 + 1e-9, 0.5)
     hat = -fbar2 - 2.0 * (s - 25.0) * (55.0 - s)
     star = -fbar2 - 3.0 * (s - 24.0)  # beats the cruise force to the grid's end
-    assert pull_in_limit(s, hat, fbar2, 25.0) == pytest.approx(55.0)
+    assert pull_in_limit(s, hat, fbar2, 25.0, slack=0) == pytest.approx(55.0)
     assert pull_in_limit(s, star, fbar2, 24.0) == np.inf
     assert pull_in_limit(s, hat, fbar2, None) is None
+    # with the default slack (5 % of the cruise force) the band ends where the force is that
+    # far short: 2 (s - 25)(55 - s) = -0.05 fbar2, a little past 55 m
+    edge = 40.0 + np.sqrt(15.0**2 + 0.05 * fbar2 / 2.0)
+    assert pull_in_limit(s, hat, fbar2, 25.0) == pytest.approx(edge, abs=0.05)
+    # a dip a few newtons under the cruise force does not end it; one past the slack does
+    for depth, end in ((3.0, np.inf), (0.1 * fbar2, 40.0)):
+        dip = star + np.where((s > 39.5) & (s < 41), 3.0 * (s - 24.0) + depth, 0.0)
+        assert pull_in_limit(s, dip, fbar2, 24.0) == pytest.approx(end, abs=0.5)
     # off the grid points: the root between two of them, linearly interpolated
     s2 = np.arange(4.3, 80.0, 0.7)
-    got = pull_in_limit(s2, -fbar2 - 2.0 * (s2 - 25.0) * (55.0 - s2), fbar2, 25.0)
+    got = pull_in_limit(s2, -fbar2 - 2.0 * (s2 - 25.0) * (55.0 - s2), fbar2, 25.0, slack=0)
     assert abs(got - 55.0) < 0.7 and got != 55.0
     curves = ControlCurves((Case("downtown", "red"),), np.array([20.0]), s,
                            {k: star[None, None] for k in ("plain", "generalized")},
                            {k: hat[None, None] for k in ("plain", "generalized")})  # fmt: skip
     (row, _) = control_metrics(curves, dynamics=dyn)
-    assert row["eq_noff_m"] == pytest.approx(25.0) and row["pull_in_to_m"] == pytest.approx(55.0)
+    assert row["eq_noff_m"] == pytest.approx(25.0)
+    assert row["pull_in_to_m"] == pytest.approx(edge, abs=0.05)
     assert row["pull_in_to_oracle_m"] == 80.0  # capped at the grid's end
     assert "pull_in_to_warp_m" not in row
 
@@ -420,6 +429,17 @@ def test_warp_reference_in_the_loop_is_the_warp_curve():
         np.testing.assert_allclose(got, curves.warp[kind][0, 0], rtol=1e-4, atol=0.5)
         # and not the exact curve: the warp differs from the oracle away from s̄
         assert np.abs(np.asarray(got) - curves.star[kind][0, 0]).max() > 50
+
+    # differentiable in spacing both ways: reverse mode, and forward mode once built for it
+    def gen_force(r, spacing):
+        x = dyn.error_state(jp.InitialState(spacing, dyn.vbar, dyn.vbar))
+        obs = jp.observe(scene, dyn, r, x, case.position, 0.1)
+        return jp.PixelController(jp.PAPER_GAIN, "generalized")(obs)
+
+    rev = jax.jit(jax.grad(gen_force, argnums=1))(ref, 12.0)
+    fwd_ref = ref.with_autodiff(jp.Autodiff.FORWARD)
+    _, fwd = jax.jit(lambda r: jax.jvp(lambda v: gen_force(r, v), (12.0,), (1.0,)))(fwd_ref)
+    assert float(rev) != 0 and float(fwd) == pytest.approx(float(rev), rel=1e-4, abs=1e-3)
     # at s = s̄ the geometric warp's reference is the oracle's, pixel for pixel
     x = dyn.error_state(jp.InitialState(sbar, dyn.vbar, dyn.vbar))
     warp_obs = jp.observe(scene, dyn, jp.WarpReference(), x, case.position, 0.1)

@@ -18,7 +18,7 @@ import numpy as np
 import jaxpix as jp
 from jaxpix.analysis import fig9
 from jaxpix.files import figure, save_figure
-from jaxpix.quality import Case, control_curves, equilibria, pull_in_limit
+from jaxpix.quality import PULL_IN_SLACK, Case, control_curves, equilibria, pull_in_limit
 
 ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
 ap.add_argument("out", nargs="?", default="docs/ablation/pull_in.md")
@@ -42,14 +42,15 @@ def limit(u, sbar, near=None):
     v = pull_in_limit(s, u, fbar2, eq)
     if v is None:
         return "no equilibrium"
-    return f"{eq:.1f} → " + ("beyond 100" if np.isinf(v) else f"{v:.1f}")
+    return f"{eq:.1f} → " + ("≥ 100" if np.isinf(v) else f"{v:.1f}")
 
 
 heads = ["exact", "B3g (shipped)"] + [f"warp, snap {v:g}" for v in snaps]
 lines = [
     "No-feedforward equilibrium → pull-in limit (m): from the equilibrium outward, the spacing",
-    f"up to which -u beats the cruise force ({fbar2:.0f} N, road plant), generalized error,",
-    "camera at 0 m,",
+    f"up to which -u holds the cruise force ({fbar2:.0f} N, road plant; short of it by at most",
+    f"{100 * PULL_IN_SLACK:g} % of it, `quality.PULL_IN_SLACK`), generalized error, camera at 0 m",
+    "(≥ 100: to the grid's end),",
     f"64 x 64 px. Written by `{' '.join(['python', 'docs/ablation/pull_in.py', *sys.argv[1:]])}`",
     f"in {(time.time() - t0) / 60:.1f} min.",
     "",

@@ -34,7 +34,7 @@ runs = Path(args.runs)
 seconds = []  # each run set's own time, also when read back
 
 
-def loops(d: Path, references, snap=0.85):
+def loops(d: Path, references, snap=None):
     """The run set's rows and spacing curves by (reference, error, street, colour, s̄)."""
     if not (d / "fig9.json").exists():  # a killed run resumes where it stopped
         t = time.time()
@@ -73,7 +73,7 @@ def cell(rows, sbar, kind):
     far = sum(r["final_spacing_m"] > 3 * sbar for r in sel)
     hits = sum(r["collided"] for r in sel)
     per = ", ".join(f"{v:.2f}" for v in p95)
-    return f"{worst:.2f} ({per}){f'; {far} run away' if far else ''}" + (
+    return f"{worst:.2f} ({per}){f'; {far} end past 3 s̄' if far else ''}" + (
         f"; {hits} collide" if hits else ""
     )
 
@@ -82,7 +82,7 @@ cases = ", ".join(f"{st}/{co}" for st, co in fig9.CASES)
 lines = [
     f"The ablation's Fig. 9 with the rescaling warp as the reference ({args.size} x "
     f"{args.size} px): the 95th percentile over the run of |s_warp(t) - s_oracle(t)| (m),",
-    f"worst case, then per case ({cases}); 'run away': the run ends past 3 s̄. The",
+    f"worst case, then per case ({cases}); 'end past 3 s̄': runs away or settles far out. The",
     "table's targets: 1 m at s̄ = 10 m and 2 m at s̄ = 20 m. Written by",
     f"`{' '.join(['python', 'docs/ablation/warp_loop.py', *sys.argv[1:]])}`; the run sets took",
     f"{minutes:.1f} min (kept in {runs}, and read back, not run again, by a second call).",
