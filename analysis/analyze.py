@@ -282,12 +282,15 @@ def _comparison(theory: dict, empirical: dict) -> str:
     )
 
 
+CONTROL_S_MAX = 80.0  # m: the control curve's last spacing
+
+
 def _control_quality(synth, cfg: AnalyzeSettings, dyn, gain, path) -> list[dict]:
     """The control curve of the analysed street and leader over s in [4, 80] m, learned
     against exact (``jaxpix.quality``), and its plot."""
     from jaxpix.quality import Case, control_curves, control_metrics
 
-    s_grid = np.arange(4.0, 80.0 + 1e-9, 0.5)
+    s_grid = np.arange(4.0, CONTROL_S_MAX + 1e-9, 0.5)
     curves = control_curves(synth, [Case(cfg.street, cfg.leader)], [cfg.sbar], s_grid,
                             gain=gain, dynamics=dyn)  # fmt: skip
     rows = control_metrics(curves, dynamics=dyn)
@@ -508,13 +511,19 @@ def markdown(r: dict) -> str:
     m = lambda v: "none" if v is None else f"{v:.2f} m"  # noqa: E731
     lines += ["## Control quality (learned against exact, s from 4 to 80 m)", "",
               "| error | max abs(u - u*) (N) | RMS (N) | equilibrium with ff (oracle) | error "
-              "| without ff (oracle) | error | sign right everywhere |",
-              "|---|---|---|---|---|---|---|---|"]  # fmt: skip
+              "| without ff (oracle) | error | pulls in without ff up to (oracle) "
+              "| sign right everywhere |",
+              "|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
+    # the grid's last spacing: the band holds to there and may go further
+    reach = lambda v: (  # noqa: E731
+        "none" if v is None else (f"≥ {v:.0f} m" if v >= CONTROL_S_MAX else f"{v:.1f} m")
+    )
     for c in r.get("control", []):
         lines.append(
             f"| {c['kind']} | {c['max_du_N']:.0f} | {c['rms_du_N']:.0f} "
             f"| {m(c['eq_ff_m'])} ({m(c['eq_ff_oracle_m'])}) | {pct(c['eq_ff_rel_error'])} "
             f"| {m(c['eq_noff_m'])} ({m(c['eq_noff_oracle_m'])}) | {pct(c['eq_noff_rel_error'])} "
+            f"| {reach(c.get('pull_in_to_m'))} ({reach(c.get('pull_in_to_oracle_m'))}) "
             f"| {'yes' if c['sign_ok'] else 'no: ' + str(c['wrong_sign_m'][:4])} |"
         )
     lines += ["", "![control curve](control_curve.png)", ""]
