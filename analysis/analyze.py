@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 
 import jaxpix as jp
+from jaxpix.analysis.openloop import pull_in_label
 from jaxpix.analysis.runs import check_frames
 from jaxpix.assumptions import Thresholds, check_assumptions, epsilon2, error_curves
 from jaxpix.errors import JaxpixError, as_enum
@@ -514,10 +515,7 @@ def markdown(r: dict) -> str:
               "| without ff (oracle) | error | pulls in without ff up to (oracle) "
               "| sign right everywhere |",
               "|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
-    # the grid's last spacing: the band holds to there and may go further
-    reach = lambda v: (  # noqa: E731
-        "none" if v is None else (f"≥ {v:.0f} m" if v >= CONTROL_S_MAX else f"{v:.1f} m")
-    )
+    reach = lambda v: pull_in_label(v, CONTROL_S_MAX, " m")  # noqa: E731
     for c in r.get("control", []):
         lines.append(
             f"| {c['kind']} | {c['max_du_N']:.0f} | {c['rms_du_N']:.0f} "

@@ -376,6 +376,14 @@ def control_targets(rows: list[dict], eps2: float, eps2_today: float = 2342.0) -
             for t, v, lim in checks]  # fmt: skip
 
 
+def pull_in_label(v: float | None, grid_end: float, unit: str = "") -> str:
+    """A pull-in limit (m) as the reports print it: "none" without an equilibrium, a lower
+    bound at the grid's last spacing ``grid_end`` (the band may go further)."""
+    if v is None:
+        return "none"
+    return f"≥ {v:.0f}{unit}" if v >= grid_end else f"{v:.1f}{unit}"
+
+
 def control_markdown(summary: list[dict], targets: list[dict], grid_end: float = 80.0) -> str:
     """control.md: the summary per split and the targets; ``grid_end``: the curves' last
     spacing (m), where a pull-in limit is shown as a lower bound."""
@@ -388,8 +396,6 @@ def control_markdown(summary: list[dict], targets: list[dict], grid_end: float =
     num = lambda v, f: "–" if np.isnan(v) else format(v, f)  # noqa: E731
     yes = lambda b: "yes" if b else "**no**"  # noqa: E731
     opt = lambda v, f: "–" if v is None else f(v)  # noqa: E731
-    # a limit at the grid's end: the band may go further
-    reach = lambda v: "none" if v is None else (f"≥ {v:.0f}" if v >= grid_end else f"{v:.1f}")  # noqa: E731
     lines = [
         "| cases | error | s̄ (m) | max abs(u - u*) (N) | saturated | RMS (N) | eq. error with "
         "ff, worst | without ff vs oracle, worst | oracle has one (cases) | 5 % of it in "
@@ -408,7 +414,8 @@ def control_markdown(summary: list[dict], targets: list[dict], grid_end: float =
         f"| {yes(r['sign_ok'])} | {yes(r['sign_ok_where_oracle'])} | {yes(r['oracle_sign_ok'])} "
         f"| {opt(r['max_du_outside_car_N'], lambda v: f'{v:.0f}')} "
         f"| {opt(r['worst_eq_noff_warp_rel'], pct)} "
-        f"| {reach(r['min_pull_in_to_m'])} / {reach(r['min_pull_in_to_oracle_m'])} |"
+        f"| {pull_in_label(r['min_pull_in_to_m'], grid_end)} "
+        f"/ {pull_in_label(r['min_pull_in_to_oracle_m'], grid_end)} |"
         for r in summary
     ]
     lines += ["", "| target | measured | limit | met |", "|---|---|---|---|"]

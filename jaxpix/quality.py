@@ -61,7 +61,7 @@ from jaxpix.camera import Camera
 from jaxpix.control import PAPER_GAIN, ErrorKind, error_image, force_error
 from jaxpix.dynamics import CarFollowing
 from jaxpix.errors import JaxpixError, as_enum
-from jaxpix.layers import materialize
+from jaxpix.layers import Autodiff, materialize
 from jaxpix.renderer import draw_leader, render_background
 from jaxpix.scene import get_leader, get_street
 from jaxpix.synthesizer import SamplerGrid, Synthesizer, identity_grid, warp
@@ -138,6 +138,25 @@ def rescaling_flow(sil_ref, spacing, sbar, grid=None, snap: float = 1.0):
     return target - ident
 
 
+def warp_car(
+    y,
+    ybar,
+    sil_ref,
+    spacing,
+    sbar,
+    grid=SamplerGrid.PIXEL_CENTRES,
+    snap=1.0,
+    autodiff: Autodiff = Autodiff.REVERSE,
+):
+    """The rescaling warp's reference (H, W, 3): ``ybar``, the exact reference at ``sbar``
+    with its car's silhouette ``sil_ref``, except on that car's pixels, which are the frame
+    ``y`` (at ``spacing`` metres) resampled by ``rescaling_flow``; every other pixel exact
+    (the street behind a car the frame shows elsewhere included): what the warp of the car
+    alone costs."""
+    flow = rescaling_flow(sil_ref, spacing, sbar, grid, snap)
+    return jnp.where((sil_ref > 0)[..., None], warp(y, flow, grid, autodiff), ybar)
+
+
 def _program(camera: Camera, gain, s0: float, force_max: float, snap: float = 1.0):
     @jax.jit
     def run(synth, street, leader, position, spacings, sbars):
@@ -151,11 +170,7 @@ def _program(camera: Camera, gain, s0: float, force_max: float, snap: float = 1.
 
         def per_sbar(sb, yb, sb_sil):
             hat = synth.batch(y, jnp.full(y.shape[0], sb, y.dtype))
-            flows = jax.vmap(lambda s: rescaling_flow(sb_sil, s, sb, grid, snap))(spacings)
-            # the car resampled, every other pixel exact (the street behind a car the frame
-            # shows elsewhere included): what the warp of the car alone costs
-            resampled = jax.vmap(lambda i, f: warp(i, f, grid))(y, flows)
-            warped = jnp.where((sb_sil > 0)[..., None], resampled, yb)
+            warped = jax.vmap(lambda i, s: warp_car(i, yb, sb_sil, s, sb, grid, snap))(y, spacings)
             away = ~car_footprint(sil, sb_sil[None])[..., None]
             force = lambda e: force_error(force_max, gain, e, axis=(1, 2, 3))  # noqa: E731
             out = {}

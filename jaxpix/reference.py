@@ -12,7 +12,6 @@ import abc
 import enum
 from typing import Self
 
-import jax.numpy as jnp
 from flax import struct
 from jaxtyping import Array, Float
 
@@ -21,7 +20,7 @@ from jaxpix.errors import JaxpixError, as_enum, check_range, check_type
 from jaxpix.layers import Autodiff, materialize
 from jaxpix.renderer import draw_leader, render_background
 from jaxpix.scene import Scene
-from jaxpix.synthesizer import SamplerGrid, Synthesizer, warp
+from jaxpix.synthesizer import SamplerGrid, Synthesizer
 
 Image = Float[Array, "H W 3"]
 
@@ -156,15 +155,13 @@ class WarpReference(AbstractReference):
         )
 
     def observe(self, scene: Scene, spacing, sbar, position):
-        from jaxpix.quality import rescaling_flow  # quality -> control -> this module
+        from jaxpix.quality import warp_car  # quality -> control -> this module
 
         bg = render_background(scene.camera, scene.street, position)
         y, _ = draw_leader(scene.camera, scene.leader, spacing, bg)
         ybar, sil_bar = draw_leader(scene.camera, scene.leader, sbar, bg)
-        y = materialize(y)
-        flow = rescaling_flow(sil_bar, spacing, sbar, self.grid, self.snap)
-        car = warp(y, flow, self.grid, self.autodiff)
-        return y, jnp.where((sil_bar > 0)[..., None], car, ybar), bg
+        y = materialize(y)  # read by every sample of the warp: computed once
+        return y, warp_car(y, ybar, sil_bar, spacing, sbar, self.grid, self.snap, self.autodiff), bg
 
 
 def check_reference_type(reference) -> None:
