@@ -311,4 +311,6 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    from jaxpix.cli import module_entry
+
+    module_entry(main, "python -m jaxpix.analysis.ablation")

@@ -95,4 +95,6 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    from jaxpix.cli import module_entry
+
+    module_entry(main, "python -m jaxpix.analysis.seed_plant")

@@ -897,6 +897,21 @@ def command_xla_flags(env, jaxlib_version: str) -> str | None:
     return " ".join([flags, *extra]).strip() if extra else None
 
 
+def module_entry(main, name: str) -> None:
+    """A workflow module's ``python -m`` entry (``jaxpix.analysis.fig9`` and the like): runs
+    ``main()`` and exits with its status, a ``JaxpixError`` or ``OSError`` said in one line on
+    stderr with status 2, as the ``jaxpix`` command says them."""
+    try:
+        code = main()
+    except JaxpixError as e:
+        print(f"{name}: error: {e}", file=sys.stderr)
+        sys.exit(2)
+    except OSError as e:
+        print(f"{name}: error: {e.strerror or e}: {e.filename}", file=sys.stderr)
+        sys.exit(2)
+    sys.exit(code or 0)
+
+
 def entry() -> None:
     """The console script: ``main`` with the command's XLA options, set before JAX starts
     its backend (``main`` itself, called from Python, changes no setting)."""

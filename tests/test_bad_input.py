@@ -235,6 +235,22 @@ def test_misused_options_are_refused_before_any_work(argv, says, misuse_dir, mon
     assert (misuse_dir / "afile").read_text() == "not a directory\n"
 
 
+def test_a_workflow_module_refuses_in_one_line(tmp_path):
+    """``python -m jaxpix.analysis.fig9`` (and the other workflow modules) say a JaxpixError
+    in one line with status 2, as the ``jaxpix`` command does, and write nothing."""
+    import subprocess
+    import sys
+
+    out = tmp_path / "fig9"
+    argv = [sys.executable, "-m", "jaxpix.analysis.fig9", "-o", str(out), "--references", "warps"]
+    proc = subprocess.run(argv, capture_output=True, text=True, timeout=120)
+    msg = proc.stderr.strip()
+    assert proc.returncode == 2, msg
+    assert msg == ("python -m jaxpix.analysis.fig9: error: unknown reference 'warps'; use "
+                   "oracle, learned or warp")  # fmt: skip
+    assert not out.exists()
+
+
 def test_sigterm_ends_the_command_while_its_computation_runs(tmp_path):
     """``jaxpix`` killed with SIGTERM mid-computation exits at once, its staged output removed
     (the interpreter's shutdown would otherwise wait minutes for the dispatched XLA work)."""

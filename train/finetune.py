@@ -331,4 +331,6 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from jaxpix.cli import module_entry
+
+    module_entry(main, "python -m jaxpix.train.finetune")
